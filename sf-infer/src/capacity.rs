@@ -1,0 +1,25 @@
+//! The largest model this build accepts.
+//!
+//! These bound every buffer in the crate, so the RAM that inference needs is known before
+//! flashing. A blob whose dims exceed them is rejected with
+//! [`Error::CapacityExceeded`](crate::Error::CapacityExceeded), never truncated.
+//! The blob format itself allows larger values; raising a limit here is a rebuild, not a format
+//! change.
+
+/// Maximum number of source policies `P`.
+pub const MAX_POLICIES: usize = 16;
+/// Maximum number of discrete actions `A`.
+pub const MAX_ACTIONS: usize = 32;
+/// Maximum number of features `d`: the length of φ, ψ and w.
+pub const MAX_FEATURES: usize = 32;
+/// Maximum length of an MLP observation vector.
+pub const MAX_INPUTS: usize = 64;
+/// Maximum width of an MLP hidden layer.
+pub const MAX_WIDTH: usize = 256;
+/// Maximum number of hidden layers of an MLP trunk.
+pub const MAX_HIDDEN_LAYERS: usize = 4;
+
+// Indices are reported as `u8` in a `Decision`; keep the limits in range of that.
+const _: () = assert!(MAX_POLICIES <= 256 && MAX_ACTIONS <= 256);
+// The int32 accumulator bound in `fixed` assumes at most 256 terms per dot product.
+const _: () = assert!(MAX_WIDTH <= 256 && MAX_INPUTS <= 256);

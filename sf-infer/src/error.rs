@@ -1,0 +1,168 @@
+//! The one error type of the crate.
+//!
+//! Every way a blob, an input or a task can be wrong has its own variant, so a caller (or a
+//! serial link reporting `Error { code }`) can tell them apart without parsing text.
+
+use core::fmt;
+
+/// A dimension of a model, named in [`Error::CapacityExceeded`] and [`Error::ZeroDimension`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dim {
+    /// The number of source policies `P`.
+    Policies,
+    /// The number of states `S` of a tabular model.
+    States,
+    /// The number of discrete actions `A`.
+    Actions,
+    /// The number of features `d` (the length of φ, ψ and w).
+    Features,
+    /// The length of the observation vector of an MLP.
+    Inputs,
+    /// The width of a hidden layer of an MLP.
+    Width,
+    /// The number of hidden layers of an MLP.
+    Layers,
+}
+
+/// An array of a blob's payload, named in [`Error::PayloadLengthMismatch`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Array {
+    /// The tabular ψ table.
+    Psi,
+    /// The list of hidden-layer widths.
+    HiddenWidths,
+    /// The per-input multipliers of the observation quantizer.
+    InputMultiplier,
+    /// The per-input shifts of the observation quantizer.
+    InputShift,
+    /// The per-input zero points of the observation quantizer.
+    InputZeroPoint,
+    /// The output zero points of the hidden layers.
+    HiddenZeroPoint,
+    /// The int8 weights of the hidden layers.
+    TrunkWeights,
+    /// The int32 biases of the hidden layers.
+    TrunkBias,
+    /// The requantization multipliers of the hidden layers.
+    TrunkMultiplier,
+    /// The requantization shifts of the hidden layers.
+    TrunkShift,
+    /// The int8 weights of the output heads.
+    HeadWeights,
+    /// The int32 biases of the output heads.
+    HeadBias,
+    /// The requantization multipliers of the output heads.
+    HeadMultiplier,
+    /// The requantization shifts of the output heads.
+    HeadShift,
+}
+
+/// Everything that can go wrong in `sf-infer`.
+///
+/// The enum is `#[non_exhaustive]`: later format versions may add variants.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Error {
+    // ---- Blob container -------------------------------------------------------------------
+    /// The buffer is shorter than the declared blob length, or too short to hold a header and
+    /// a CRC at all.
+    Truncated,
+    /// The buffer is longer than the blob length declared in its header.
+    TrailingBytes,
+    /// The first four bytes are not the blob magic `SFB1`.
+    BadMagic,
+    /// The format version is not one this build can read. Carries the version found.
+    UnsupportedVersion(u16),
+    /// The CRC-32 stored at the end does not match the bytes before it.
+    CrcMismatch,
+    /// The model-kind byte names no known model kind. Carries the byte found.
+    UnknownModelKind(u8),
+    /// The reserved header byte is not zero.
+    ReservedNotZero,
+    /// The postcard metadata could not be decoded.
+    MalformedMetadata,
+    /// The postcard metadata ended before the CRC, leaving unread bytes in the body.
+    UnusedBodyBytes,
+    /// A dimension is zero.
+    ZeroDimension(Dim),
+    /// A dimension exceeds the capacity this crate was built with (see [`crate::capacity`]).
+    /// The model is rejected, never truncated.
+    CapacityExceeded(Dim),
+    /// An array's byte length does not match the one implied by the dims.
+    PayloadLengthMismatch(Array),
+    /// A number of fractional bits is outside `0..=15`.
+    FracBitsOutOfRange,
+    /// A requantization multiplier is not in `[2^30, 2^31)`, or a shift is outside
+    /// [`crate::fixed::SHIFT_MIN`]`..=`[`crate::fixed::SHIFT_MAX`].
+    InvalidRequantization,
+    /// An int32 bias exceeds [`crate::fixed::BIAS_LIMIT`] in magnitude, so the accumulator could
+    /// overflow.
+    BiasOutOfRange,
+    /// The trunk-layout byte of an MLP is neither shared nor per-policy.
+    UnknownTrunkLayout(u8),
+
+    // ---- Inference -----------------------------------------------------------------------
+    /// A policy index is not below the model's number of policies.
+    PolicyOutOfRange,
+    /// An action index is not below the model's number of actions.
+    ActionOutOfRange,
+    /// A state index is not below the number of states of a tabular model.
+    StateOutOfRange,
+    /// A tabular model was given an observation, or an MLP was given a state index.
+    WrongInputKind,
+    /// The observation's length differs from the model's number of inputs.
+    InputLengthMismatch,
+    /// The task's w has a different length from the model's number of features.
+    TaskLengthMismatch,
+    /// The output slice is shorter than the model's number of actions.
+    OutputTooShort,
+    /// The scratch buffer is narrower than the model's widest layer.
+    ScratchTooSmall,
+
+    // ---- Host-side writing and quantization (feature `std`) ------------------------------
+    /// A value to quantize is NaN or infinite.
+    NonFinite,
+    /// Serializing the metadata failed.
+    Encode,
+}
+
+/// The crate's result type.
+pub type Result<T> = core::result::Result<T, Error>;
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::Truncated => f.write_str("blob is truncated"),
+            Error::TrailingBytes => f.write_str("bytes after the end of the blob"),
+            Error::BadMagic => f.write_str("not an sf-infer blob (bad magic)"),
+            Error::UnsupportedVersion(v) => write!(f, "unsupported blob format version {v}"),
+            Error::CrcMismatch => f.write_str("CRC-32 mismatch: the blob is corrupt"),
+            Error::UnknownModelKind(k) => write!(f, "unknown model kind {k}"),
+            Error::ReservedNotZero => f.write_str("reserved header byte is not zero"),
+            Error::MalformedMetadata => f.write_str("malformed metadata"),
+            Error::UnusedBodyBytes => f.write_str("unused bytes after the metadata"),
+            Error::ZeroDimension(d) => write!(f, "dimension {d:?} is zero"),
+            Error::CapacityExceeded(d) => write!(f, "dimension {d:?} exceeds this build's capacity"),
+            Error::PayloadLengthMismatch(a) => {
+                write!(f, "array {a:?} has the wrong length for the dims")
+            }
+            Error::FracBitsOutOfRange => f.write_str("fractional bits outside 0..=15"),
+            Error::InvalidRequantization => f.write_str("invalid requantization multiplier or shift"),
+            Error::BiasOutOfRange => f.write_str("bias out of range"),
+            Error::UnknownTrunkLayout(t) => write!(f, "unknown trunk layout {t}"),
+            Error::PolicyOutOfRange => f.write_str("policy index out of range"),
+            Error::ActionOutOfRange => f.write_str("action index out of range"),
+            Error::StateOutOfRange => f.write_str("state index out of range"),
+            Error::WrongInputKind => f.write_str("input kind does not match the model kind"),
+            Error::InputLengthMismatch => f.write_str("observation length does not match the model"),
+            Error::TaskLengthMismatch => f.write_str("task length does not match the model"),
+            Error::OutputTooShort => f.write_str("output slice shorter than the number of actions"),
+            Error::ScratchTooSmall => f.write_str("scratch buffer narrower than the widest layer"),
+            Error::NonFinite => f.write_str("value is NaN or infinite"),
+            Error::Encode => f.write_str("could not encode the metadata"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for Error {}

@@ -1,0 +1,100 @@
+//! # sf-infer
+//!
+//! Zero-shot transfer with **successor features** (SFs) and **generalized policy improvement**
+//! (GPI) on a microcontroller: `#![no_std]`, no `alloc`, no heap, no panics.
+//!
+//! For tasks that share dynamics and differ in reward `R(s, a) = φ(s, a)ᵀ w`, the value of a
+//! policy π is `Q^π(s, a) = ψ^π(s, a)ᵀ w`. Given the SFs ψ_j of a few source policies, a new
+//! task w is solved without learning by GPI:
+//!
+//! ```text
+//! a* = argmax_a max_j ψ_j(s, a)ᵀ w
+//! ```
+//!
+//! ## Data path
+//!
+//! ```text
+//!  host (sf-train)                        device (this crate)
+//!  ───────────────                        ───────────────────
+//!  f32 ψ table / f32 MLP
+//!    │ quantize   (quantize, writer)
+//!    ▼
+//!  blob bytes ── flash ──► &'static [u8]
+//!                            │ BlobView::new_checked   magic, version, length, CRC-32
+//!                            │ Model::from_bytes       dims, capacities, array lengths, quant params
+//!                            ▼
+//!                          Model<'static>   (borrows the arrays in place: zero-copy)
+//!  w (f64) ─ quantize ─► Task (int16)  ──►  Model::gpi(input, &task, &mut scratch)
+//!                                            │  int8 MLP or int16 table → int16 ψ
+//!                                            │  Q_j(a) = Σ_k ψ_jk(a)·w_k   (exact, i64)
+//!                                            ▼
+//!                                          Decision { action, policy, q }
+//! ```
+//!
+//! ## Modules, one concept each
+//! - [`blob`]: the container (header, CRC) and [`blob::BlobView`].
+//! - `meta` (private): the postcard body of each model kind — the format, in one place.
+//! - [`fixed`]: every integer kernel (requantization, saturation, exact dot) and its error bound.
+//! - [`tabular`], [`mlp`]: the two model kinds; [`model`] puts them behind one API.
+//! - [`task`]: w in fixed point. [`gpi`]: the decision and its tie-break.
+//! - [`scratch`]: the only working memory, sized by a const generic.
+//! - [`capacity`]: the largest dims this build accepts.
+//! - [`quantize`], [`writer`] (feature `std`): host-side float → fixed conversion and blob
+//!   writing, sharing the types above so the format cannot drift.
+//!
+//! ## Memory
+//! Inference allocates nothing. The RAM it needs is: the [`Model`] handle (a few words), one
+//! [`Task`] (`2·MAX_FEATURES + 1` bytes, padded), one [`Scratch<W>`] (`2·W` bytes, with
+//! `W ≥` [`Model::scratch_width`]; tabular models need none) and a small, fixed stack frame —
+//! no recursion anywhere.
+//!
+//! ## Example
+//! ```
+//! # #[cfg(feature = "std")] {
+//! use sf_infer::{writer::{write_tabular, TabularSpec}, Input, Model, Scratch};
+//! // One policy, one state, two actions, two features, ψ in Q.8, w in Q.8.
+//! let spec = TabularSpec {
+//!     policies: 1, states: 1, actions: 2, features: 2, psi_frac_bits: 8, w_frac_bits: 8,
+//!     psi: vec![256, 0, /* a=1 */ 0, 512],
+//! };
+//! let blob = write_tabular(&spec).unwrap();
+//! let model = Model::from_bytes(&blob).unwrap();
+//! let task = model.task(&[256, 256]).unwrap(); // w = [1, 1]
+//! let d = model.gpi(Input::State(0), &task, &mut Scratch::<0>::new()).unwrap();
+//! assert_eq!((d.action, d.policy, d.q), (1, 0, 2 << 16)); // Q = 2.0 in Q.16
+//! # }
+//! ```
+//!
+//! ## Features
+//! - `std` (off by default): enables [`quantize`] and [`writer`]. The device build never
+//!   needs it; CI builds the default features for thumbv6m, thumbv7m and thumbv7em.
+#![no_std]
+#![deny(unsafe_code)]
+
+#[cfg(feature = "std")]
+extern crate std;
+
+pub mod blob;
+pub mod capacity;
+mod dense;
+pub mod error;
+pub mod fixed;
+pub mod gpi;
+mod meta;
+pub mod mlp;
+pub mod model;
+pub mod scratch;
+pub mod tabular;
+pub mod task;
+
+#[cfg(feature = "std")]
+pub mod quantize;
+#[cfg(feature = "std")]
+pub mod writer;
+
+pub use blob::{BlobView, ModelKind};
+pub use error::{Error, Result};
+pub use gpi::Decision;
+pub use model::{Input, Model};
+pub use scratch::Scratch;
+pub use task::Task;

@@ -1,0 +1,168 @@
+//! The model: either kind behind one API, parsed once from a blob.
+
+use crate::blob::{BlobView, ModelKind};
+use crate::error::{Error, Result};
+use crate::gpi::Decision;
+use crate::mlp::MlpModel;
+use crate::scratch::Scratch;
+use crate::tabular::TabularModel;
+use crate::task::Task;
+
+/// What a model decides on: a state index for tabular models, an observation for MLPs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Input<'i> {
+    /// A state index `s < S` of a tabular model.
+    State(u32),
+    /// An observation vector of int16 Q-format values with [`Model::obs_frac_bits`] fractional
+    /// bits, for an MLP.
+    Observation(&'i [i16]),
+}
+
+/// A validated model, borrowing its arrays from the blob (usually a `&'static [u8]` in flash).
+///
+/// Once [`Model::from_bytes`] has succeeded, no call on the model can read out of bounds or
+/// panic; the remaining errors are about the arguments (a policy, state, observation or task
+/// that does not fit the model).
+#[derive(Debug, Clone, Copy)]
+pub enum Model<'a> {
+    /// A tabular int16 ψ table.
+    Tabular(TabularModel<'a>),
+    /// A quantized MLP.
+    Mlp(MlpModel<'a>),
+}
+
+impl<'a> Model<'a> {
+    /// Validates `bytes` completely (container, metadata, dims, capacities, array lengths,
+    /// quantization parameters) and returns the model.
+    pub fn from_bytes(bytes: &'a [u8]) -> Result<Model<'a>> {
+        Self::from_view(&BlobView::new_checked(bytes)?)
+    }
+
+    /// Validates the body of an already checked container.
+    pub fn from_view(view: &BlobView<'a>) -> Result<Model<'a>> {
+        match view.kind() {
+            ModelKind::Tabular => TabularModel::parse(view.body()).map(Model::Tabular),
+            ModelKind::Mlp => MlpModel::parse(view.body()).map(Model::Mlp),
+        }
+    }
+
+    /// The model kind.
+    pub fn kind(&self) -> ModelKind {
+        match self {
+            Model::Tabular(_) => ModelKind::Tabular,
+            Model::Mlp(_) => ModelKind::Mlp,
+        }
+    }
+
+    /// Number of source policies P.
+    pub fn policies(&self) -> usize {
+        match self {
+            Model::Tabular(m) => m.policies(),
+            Model::Mlp(m) => m.policies(),
+        }
+    }
+
+    /// Number of actions A.
+    pub fn actions(&self) -> usize {
+        match self {
+            Model::Tabular(m) => m.actions(),
+            Model::Mlp(m) => m.actions(),
+        }
+    }
+
+    /// Number of features d: the length of w.
+    pub fn features(&self) -> usize {
+        match self {
+            Model::Tabular(m) => m.features(),
+            Model::Mlp(m) => m.features(),
+        }
+    }
+
+    /// Fractional bits of ψ.
+    pub fn psi_frac_bits(&self) -> u8 {
+        match self {
+            Model::Tabular(m) => m.psi_frac_bits(),
+            Model::Mlp(m) => m.psi_frac_bits(),
+        }
+    }
+
+    /// Fractional bits of the task weights w.
+    pub fn w_frac_bits(&self) -> u8 {
+        match self {
+            Model::Tabular(m) => m.w_frac_bits(),
+            Model::Mlp(m) => m.w_frac_bits(),
+        }
+    }
+
+    /// Fractional bits of Q values: `psi_frac_bits + w_frac_bits`.
+    pub fn q_frac_bits(&self) -> u8 {
+        self.psi_frac_bits() + self.w_frac_bits()
+    }
+
+    /// Fractional bits of an MLP observation; `None` for a tabular model.
+    pub fn obs_frac_bits(&self) -> Option<u8> {
+        match self {
+            Model::Tabular(_) => None,
+            Model::Mlp(m) => Some(m.obs_frac_bits()),
+        }
+    }
+
+    /// The smallest `W` of a [`Scratch<W>`] this model accepts (0 for tabular models).
+    /// The scratch then takes `2·W` bytes of RAM.
+    pub fn scratch_width(&self) -> usize {
+        match self {
+            Model::Tabular(_) => 0,
+            Model::Mlp(m) => m.scratch_width(),
+        }
+    }
+
+    /// Integer multiply-accumulates per [`Model::gpi`] call.
+    pub fn macs_per_decision(&self) -> usize {
+        match self {
+            Model::Tabular(m) => m.policies() * m.actions() * m.features(),
+            Model::Mlp(m) => m.macs_per_decision(),
+        }
+    }
+
+    /// A task for this model from raw fixed-point weights, checked against the model's d.
+    pub fn task(&self, w: &[i16]) -> Result<Task> {
+        if w.len() != self.features() {
+            return Err(Error::TaskLengthMismatch);
+        }
+        Task::new(w)
+    }
+
+    /// `Q_policy(input, a) = ψ_policy(input, a)ᵀ w` for each action a, into `out[..A]`, as raw
+    /// values with [`Model::q_frac_bits`] fractional bits.
+    pub fn q_values<const W: usize>(
+        &self,
+        policy: usize,
+        input: Input<'_>,
+        task: &Task,
+        scratch: &mut Scratch<W>,
+        out: &mut [i64],
+    ) -> Result<()> {
+        match (self, input) {
+            (Model::Tabular(m), Input::State(s)) => m.q_values(policy, s as usize, task, out),
+            (Model::Mlp(m), Input::Observation(obs)) => m.q_values(policy, obs, task, scratch, out),
+            _ => Err(Error::WrongInputKind),
+        }
+    }
+
+    /// GPI: `action = argmax_a max_j ψ_j(input, a)ᵀ w`, with the policy j that attains it.
+    ///
+    /// Ties go to the lowest action index, then the lowest policy index. Cost:
+    /// [`Model::macs_per_decision`] MACs, `2·W` bytes of scratch and no recursion.
+    pub fn gpi<const W: usize>(
+        &self,
+        input: Input<'_>,
+        task: &Task,
+        scratch: &mut Scratch<W>,
+    ) -> Result<Decision> {
+        match (self, input) {
+            (Model::Tabular(m), Input::State(s)) => m.gpi(s as usize, task),
+            (Model::Mlp(m), Input::Observation(obs)) => m.gpi(obs, task, scratch),
+            _ => Err(Error::WrongInputKind),
+        }
+    }
+}

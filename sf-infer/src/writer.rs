@@ -1,0 +1,212 @@
+//! Host-side blob writer (feature `std`).
+//!
+//! The writer fills the same [`crate::meta`] structs that the parser reads, frames them with
+//! the header and CRC of [`crate::blob`], and then parses its own output, so it can never emit
+//! a blob that `Model::from_bytes` would reject.
+
+use std::vec::Vec;
+
+use crate::blob::{ModelKind, CRC32, CRC_LEN, FORMAT_VERSION, HEADER_LEN, MAGIC};
+use crate::error::{Error, Result};
+use crate::meta::{DenseMeta, MlpMeta, TabularMeta};
+use crate::mlp::{InputQuant, TrunkLayout};
+use crate::model::Model;
+
+/// An owned tabular model: ψ as raw int16 with `psi_frac_bits` fractional bits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TabularSpec {
+    /// Number of source policies P.
+    pub policies: usize,
+    /// Number of states S.
+    pub states: usize,
+    /// Number of actions A.
+    pub actions: usize,
+    /// Number of features d.
+    pub features: usize,
+    /// Fractional bits of ψ.
+    pub psi_frac_bits: u8,
+    /// Fractional bits of w.
+    pub w_frac_bits: u8,
+    /// ψ[j][s][a][k] flattened as `((j·S + s)·A + a)·d + k`.
+    pub psi: Vec<i16>,
+}
+
+/// An owned block of dense rows: int8 weights and one requantization per row.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct DenseSpec {
+    /// `rows × cols` int8 weights, row-major.
+    pub weights: Vec<i8>,
+    /// One int32 bias per row, in units of the accumulator (input scale × weight scale).
+    pub bias: Vec<i32>,
+    /// One Q31 multiplier per row, in `[2^30, 2^31)`.
+    pub multiplier: Vec<i32>,
+    /// One shift per row.
+    pub shift: Vec<i8>,
+}
+
+/// A hidden layer: dense rows with a fused ReLU and an int8 output zero point.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct HiddenSpec {
+    /// The rows.
+    pub dense: DenseSpec,
+    /// The zero point of the layer's int8 output (also the ReLU floor).
+    pub output_zero_point: i8,
+}
+
+/// An owned quantized MLP.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MlpSpec {
+    /// Number of source policies P.
+    pub policies: usize,
+    /// Number of actions A.
+    pub actions: usize,
+    /// Number of features d.
+    pub features: usize,
+    /// Shared or per-policy trunk.
+    pub layout: TrunkLayout,
+    /// Fractional bits of the int16 observation.
+    pub obs_frac_bits: u8,
+    /// Fractional bits of the int16 ψ outputs.
+    pub psi_frac_bits: u8,
+    /// Fractional bits of w.
+    pub w_frac_bits: u8,
+    /// One quantizer per input; its length is the number of inputs.
+    pub input_quant: Vec<InputQuant>,
+    /// `trunks[t][l]`: 1 trunk if shared, P if per policy; every trunk has the same widths.
+    pub trunks: Vec<Vec<HiddenSpec>>,
+    /// `heads[j]`: A·d rows, row `a·d + k` is ψ_k(·, a).
+    pub heads: Vec<DenseSpec>,
+}
+
+fn dim_u16(n: usize) -> Result<u16> {
+    u16::try_from(n).map_err(|_| Error::Encode)
+}
+
+fn le_i32s(v: impl IntoIterator<Item = i32>) -> Vec<u8> {
+    v.into_iter().flat_map(i32::to_le_bytes).collect()
+}
+
+fn bytes_i8(v: impl IntoIterator<Item = i8>) -> Vec<u8> {
+    v.into_iter().map(|x| x as u8).collect()
+}
+
+/// A `DenseMeta`'s arrays, owned.
+struct DenseBytes {
+    weights: Vec<u8>,
+    bias: Vec<u8>,
+    multiplier: Vec<u8>,
+    shift: Vec<u8>,
+}
+
+impl DenseBytes {
+    fn concat<'s>(blocks: impl IntoIterator<Item = &'s DenseSpec>) -> DenseBytes {
+        let mut out =
+            DenseBytes { weights: Vec::new(), bias: Vec::new(), multiplier: Vec::new(), shift: Vec::new() };
+        for b in blocks {
+            out.weights.extend(bytes_i8(b.weights.iter().copied()));
+            out.bias.extend(le_i32s(b.bias.iter().copied()));
+            out.multiplier.extend(le_i32s(b.multiplier.iter().copied()));
+            out.shift.extend(bytes_i8(b.shift.iter().copied()));
+        }
+        out
+    }
+
+    fn meta(&self) -> DenseMeta<'_> {
+        DenseMeta {
+            weights: &self.weights,
+            bias: &self.bias,
+            multiplier: &self.multiplier,
+            shift: &self.shift,
+        }
+    }
+}
+
+/// Adds the header and the CRC around a body. Does not validate the body.
+pub fn frame(kind: ModelKind, body: &[u8]) -> Result<Vec<u8>> {
+    let total = HEADER_LEN + body.len() + CRC_LEN;
+    let total_u32 = u32::try_from(total).map_err(|_| Error::Encode)?;
+    let mut out = Vec::with_capacity(total);
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out.push(kind.code());
+    out.push(0);
+    out.extend_from_slice(&total_u32.to_le_bytes());
+    out.extend_from_slice(body);
+    let crc = CRC32.checksum(&out);
+    out.extend_from_slice(&crc.to_le_bytes());
+    Ok(out)
+}
+
+/// Returns `blob` if [`Model::from_bytes`] accepts it, its error otherwise.
+fn validated(blob: Vec<u8>) -> Result<Vec<u8>> {
+    Model::from_bytes(&blob)?;
+    Ok(blob)
+}
+
+/// Serializes a tabular model to a blob, and checks that the blob parses.
+pub fn write_tabular(spec: &TabularSpec) -> Result<Vec<u8>> {
+    validated(encode_tabular(spec)?)
+}
+
+/// Serializes a quantized MLP to a blob, and checks that the blob parses.
+pub fn write_mlp(spec: &MlpSpec) -> Result<Vec<u8>> {
+    validated(encode_mlp(spec)?)
+}
+
+/// Serializes a tabular model **without** validating it: for tests of the rejection paths and
+/// for fuzz corpora. Use [`write_tabular`] otherwise.
+pub fn encode_tabular(spec: &TabularSpec) -> Result<Vec<u8>> {
+    let psi: Vec<u8> = spec.psi.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let meta = TabularMeta {
+        policies: dim_u16(spec.policies)?,
+        states: u32::try_from(spec.states).map_err(|_| Error::Encode)?,
+        actions: dim_u16(spec.actions)?,
+        features: dim_u16(spec.features)?,
+        psi_frac_bits: spec.psi_frac_bits,
+        w_frac_bits: spec.w_frac_bits,
+        psi: &psi,
+    };
+    let body = postcard::to_stdvec(&meta).map_err(|_| Error::Encode)?;
+    frame(ModelKind::Tabular, &body)
+}
+
+/// Serializes a quantized MLP **without** validating it: for tests of the rejection paths and
+/// for fuzz corpora. Use [`write_mlp`] otherwise.
+pub fn encode_mlp(spec: &MlpSpec) -> Result<Vec<u8>> {
+    let widths: Vec<u8> = match spec.trunks.first() {
+        Some(t) => t
+            .iter()
+            .map(|l| dim_u16(l.dense.shift.len()))
+            .collect::<Result<Vec<u16>>>()?
+            .into_iter()
+            .flat_map(u16::to_le_bytes)
+            .collect(),
+        None => Vec::new(),
+    };
+    let trunk = DenseBytes::concat(spec.trunks.iter().flatten().map(|l| &l.dense));
+    let head = DenseBytes::concat(&spec.heads);
+    let q = &spec.input_quant;
+    let input_multiplier = le_i32s(q.iter().map(|q| q.multiplier));
+    let input_shift = bytes_i8(q.iter().map(|q| q.shift));
+    let input_zero_point = bytes_i8(q.iter().map(|q| q.zero_point));
+    let hidden_zero_point = bytes_i8(spec.trunks.iter().flatten().map(|l| l.output_zero_point));
+    let meta = MlpMeta {
+        policies: dim_u16(spec.policies)?,
+        actions: dim_u16(spec.actions)?,
+        features: dim_u16(spec.features)?,
+        inputs: dim_u16(q.len())?,
+        trunk_layout: spec.layout.code(),
+        obs_frac_bits: spec.obs_frac_bits,
+        psi_frac_bits: spec.psi_frac_bits,
+        w_frac_bits: spec.w_frac_bits,
+        hidden_widths: &widths,
+        input_multiplier: &input_multiplier,
+        input_shift: &input_shift,
+        input_zero_point: &input_zero_point,
+        hidden_zero_point: &hidden_zero_point,
+        trunk: trunk.meta(),
+        head: head.meta(),
+    };
+    let body = postcard::to_stdvec(&meta).map_err(|_| Error::Encode)?;
+    frame(ModelKind::Mlp, &body)
+}
