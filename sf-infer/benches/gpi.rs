@@ -4,7 +4,13 @@
 //!
 //! Run with `bench/gpi.sh`, which turns criterion's estimates into ns/decision, MACs/decision
 //! and ratios against the f32 baseline.
-#![allow(missing_docs, clippy::indexing_slicing, clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
+#![allow(
+    missing_docs,
+    clippy::indexing_slicing,
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::needless_range_loop
+)]
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -92,7 +98,9 @@ fn bench_gpi(c: &mut Criterion) {
     let obs: Vec<Vec<i16>> = (0..64).map(|_| (0..6).map(|_| rng.int(-256, 256) as i16).collect()).collect();
     let w_fixed: Vec<i16> = (0..12).map(|k| if k == 5 { 1 << 10 } else { 0 }).collect();
 
-    for (name, layout) in [("mlp_shared_int8", TrunkLayout::Shared), ("mlp_per_policy_int8", TrunkLayout::PerPolicy)] {
+    for (name, layout) in
+        [("mlp_shared_int8", TrunkLayout::Shared), ("mlp_per_policy_int8", TrunkLayout::PerPolicy)]
+    {
         let spec = random_mlp(&reacher_dims(layout), 1);
         let blob = write_mlp(&spec).unwrap();
         let model = Model::from_bytes(&blob).unwrap();

@@ -39,7 +39,8 @@ pub const MAX_FRAC_BITS: u8 = 15;
 
 /// `round(a · b / 2^31)`, saturated: TFLite's `SaturatingRoundingDoublingHighMul`.
 ///
-/// Error: `|result − a·b/2^31| ≤ ½`. The only saturating case is `a = b = i32::MIN`.
+/// Error: `|result − a·b/2^31| ≤ ½`; exact ties round up for positive products and toward zero
+/// for negative ones, as in the reference. The only saturating case is `a = b = i32::MIN`.
 #[inline]
 pub fn saturating_rounding_doubling_high_mul(a: i32, b: i32) -> i32 {
     if a == i32::MIN && b == i32::MIN {
@@ -170,9 +171,11 @@ mod tests {
 
     #[test]
     fn mbqm_matches_tflite_examples() {
-        // 0.5 · 2^0 = 0.5: 3 → 1.5 rounds away from zero to 2; −3 → −1.5 → −2.
+        // 0.5 · 2^0 = 0.5: 3 → 1.5 → 2. The reference's negative nudge `1 − 2^30` followed by
+        // truncation sends the tie −1.5 to −1 (bit-exact with TFLite, asymmetric at ties).
         assert_eq!(multiply_by_quantized_multiplier(3, 1 << 30, 0), 2);
-        assert_eq!(multiply_by_quantized_multiplier(-3, 1 << 30, 0), -2);
+        assert_eq!(multiply_by_quantized_multiplier(-3, 1 << 30, 0), -1);
+        assert_eq!(multiply_by_quantized_multiplier(-5, 1 << 30, 0), -2);
         // 0.75 · 2^-2 = 0.1875: 100 → 18.75 → 19.
         assert_eq!(multiply_by_quantized_multiplier(100, 3 << 29, -2), 19);
         // left shift: 0.5 · 2^3 = 4.

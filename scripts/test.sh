@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# The full test suite: what CI runs, and what a developer runs before pushing.
+# Installs what it needs (the thumb targets), so it works on a fresh machine.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+step() { printf '\n==> %s\n' "$*"; }
+
+THUMB_TARGETS=(thumbv6m-none-eabi thumbv7m-none-eabi thumbv7em-none-eabihf)
+
+step "install toolchain pieces"
+rustup target add "${THUMB_TARGETS[@]}"
+rustup component add rustfmt clippy
+
+step "format"
+cargo fmt --all --check
+(cd firmware-example && cargo fmt --check)
+
+step "clippy (host workspace, all features)"
+cargo clippy --workspace --all-targets --all-features -- -D warnings
+
+step "tests (host workspace, all features)"
+test_log=$(mktemp)
+cargo test --workspace --all-features 2>&1 | tee "$test_log"
+
+step "sf-infer on every thumb target, default features: no std anywhere in its tree"
+for t in "${THUMB_TARGETS[@]}"; do
+    cargo build -p sf-infer --release --target "$t"
+done
+# No dependency of the device build may enable std or alloc.
+if cargo tree -p sf-infer --target thumbv6m-none-eabi -e no-dev,features --prefix none \
+    | grep -E 'feature "(std|alloc|use-std)"'; then
+    echo "sf-infer's default dependency tree enables std or alloc" >&2
+    exit 1
+fi
+
+step "firmware-example links sf-infer without an allocator"
+(cd firmware-example && cargo clippy --release -- -D warnings && cargo build --release)
+
+echo
+# One closing line for the whole suite, summed over every cargo test binary.
+awk '/^test result:/ { p += $4; f += $6 } END { printf "tests: %d passed, %d failed\n", p, f }' "$test_log"
