@@ -1,12 +1,44 @@
 //! The main job on built-in defaults.
 //!
 //! Currently: the seed's one-hot example, quantized into a tabular blob and evaluated by
-//! `sf-infer` exactly as the firmware will. Later issues extend it to train → quantize →
-//! export → HIL.
+//! `sf-infer` exactly as the firmware will, and the tabular GPI check on the seed's MDP
+//! (`examples/seed.json`, built in). Later issues extend it to train → quantize → export → HIL.
 
 use sf_infer::quantize::{frac_bits_for, from_fixed, to_fixed_i16};
 use sf_infer::writer::{write_tabular, TabularSpec};
 use sf_infer::{Input, Model, Scratch};
+
+use crate::tabular::eval::evaluate_sf;
+use crate::tabular::export::{export_tabular, ExportReport};
+use crate::tabular::mdp::{dot, Mdp};
+use crate::tabular::transfer::{gpi_exact, train_sources, GpiOutput};
+
+/// The seed's example MDP, as shipped in `examples/seed.json`.
+pub const SEED_MDP_JSON: &str = include_str!("../../examples/seed.json");
+
+/// The tabular part of the demo on the seed MDP.
+#[derive(Debug, Clone)]
+pub struct SeedMdpReport {
+    /// Exact ψ(s1, a1) of the first training policy (the seed trajectory's policy).
+    pub psi_s1a1: Vec<f64>,
+    /// `ψ(s1,a1)·w` for the seed's w: 11.6273.
+    pub q_s1a1: f64,
+    /// Exact GPI transfer to the test tasks.
+    pub gpi: GpiOutput,
+    /// The quantized export and its check.
+    pub export: ExportReport,
+}
+
+/// Exact SFs, GPI with its bound, and export, on the seed MDP.
+pub fn seed_mdp() -> anyhow::Result<SeedMdpReport> {
+    let mdp = Mdp::from_json_str(SEED_MDP_JSON)?;
+    let sources = train_sources(&mdp)?;
+    let psi = evaluate_sf(&mdp, &sources[0].policy)?;
+    let psi_s1a1 = psi[..mdp.features].to_vec();
+    let q_s1a1 = dot(&psi_s1a1, &SEED_W);
+    let (_, export) = export_tabular(&mdp)?;
+    Ok(SeedMdpReport { psi_s1a1, q_s1a1, gpi: gpi_exact(&mdp)?, export })
+}
 
 /// ψ(s1, a1) from the seed, in its lexicographic order of (s, a).
 pub const SEED_PSI: [f64; 6] = [1.0, 0.73, 0.9, 0.0, 0.0, 1.47];

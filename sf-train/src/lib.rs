@@ -1,6 +1,9 @@
 //! `sf-train`: the workstation side of the toolkit.
 //!
-//! Today it holds the [`demo`], which runs the seed's one-hot example through `sf-infer`.
-//! The tabular trainer, the reacher, SF-DQN, export and HIL arrive with their issues.
+//! - [`tabular`]: exact, TD and Monte-Carlo SFs, value iteration, GPI and its bound, w and φ
+//!   regression, export to `sf-infer` tabular blobs, the four-room demo.
+//! - [`demo`]: the main job on built-in defaults.
 
 pub mod demo;
+pub mod plot;
+pub mod tabular;

@@ -1,5 +1,7 @@
 //! The `sf-train` command line.
 
+mod commands;
+
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -15,28 +17,21 @@ struct Cli {
 enum Command {
     /// Run the main job on built-in defaults (today: the seed's example through sf-infer).
     Demo,
+    /// Tabular SFs on a finite MDP: exact GPI transfer, SF learning, export.
+    #[command(subcommand)]
+    Tabular(commands::tabular::Tabular),
 }
 
 fn main() -> ExitCode {
-    match Cli::parse().command {
-        Command::Demo => match sf_train::demo::seed_one_hot() {
-            Ok(r) => {
-                println!("seed one-hot example: psi(s1,a1)·w");
-                println!("  f64          Q = {:.6}", r.q_f64);
-                println!(
-                    "  sf-infer     Q = {:.6}  (|error| {:.2e} ≤ bound {:.2e})",
-                    r.q_fixed,
-                    (r.q_fixed - r.q_f64).abs(),
-                    r.bound
-                );
-                println!("  blob         {} bytes", r.blob_bytes);
-                println!("Training, export and the HIL loop are not built yet (see the open issues).");
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::FAILURE
-            }
-        },
+    let result = match Cli::parse().command {
+        Command::Demo => commands::demo(),
+        Command::Tabular(t) => commands::tabular::run(t),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
     }
 }

@@ -1,0 +1,13 @@
+//! Tabular successor features on a known finite MDP: exact planning, SF learning (TD, SFQL,
+//! Monte-Carlo), GPI transfer with its bound, reward and feature regression, export to an
+//! `sf-infer` blob, and the four-room demo.
+
+pub mod env;
+pub mod eval;
+pub mod export;
+pub mod fourroom;
+pub mod learn;
+pub mod mdp;
+pub mod regress;
+pub mod report;
+pub mod transfer;
