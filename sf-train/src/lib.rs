@@ -5,5 +5,6 @@
 //! - [`demo`]: the main job on built-in defaults.
 
 pub mod demo;
+pub mod env;
 pub mod plot;
 pub mod tabular;

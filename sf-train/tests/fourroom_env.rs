@@ -1,7 +1,6 @@
 //! The four-room environment's rules.
 
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
+use sf_train::env::Env;
 use sf_train::tabular::env::TabularEnv;
 use sf_train::tabular::fourroom::{FourRoom, FEATURES};
 
@@ -11,13 +10,13 @@ const DOWN: usize = 2;
 const LEFT: usize = 3;
 
 fn walk(env: &mut FourRoom, s: usize, actions: &[usize]) -> (usize, Vec<f64>, bool) {
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut phi = vec![0.0; FEATURES];
     let mut total = vec![0.0; FEATURES];
+    env.set_state(s);
     let mut s = s;
     let mut done = false;
     for &a in actions {
-        let (s2, d) = env.step(s, a, &mut rng, &mut phi);
+        let (s2, d) = env.step(a, &mut phi);
         total.iter_mut().zip(&phi).for_each(|(t, p)| *t += p);
         s = s2;
         done = d;
@@ -31,7 +30,7 @@ fn layout_and_state_space() {
     assert_eq!(env.cells(), 104);
     assert_eq!(env.objects(), 6);
     assert_eq!(env.states(), 104 * 64);
-    let s0 = env.reset(&mut ChaCha8Rng::seed_from_u64(0));
+    let s0 = env.reset(0);
     // Walls: from the top-left corner, up and left do not move.
     assert_eq!(walk(&mut env, s0, &[UP, LEFT]).0, s0);
 }
@@ -39,7 +38,7 @@ fn layout_and_state_space() {
 #[test]
 fn an_object_is_picked_once_and_the_goal_ends_the_episode() {
     let mut env = FourRoom::new();
-    let s0 = env.reset(&mut ChaCha8Rng::seed_from_u64(0));
+    let s0 = env.reset(0);
     // Start (1,1) → object 'a' at (2,4): down once, right three times.
     let (s, phi, _) = walk(&mut env, s0, &[DOWN, RIGHT, RIGHT, RIGHT]);
     assert_eq!(phi, vec![1.0, 0.0, 0.0, 0.0]);

@@ -1,32 +1,27 @@
-//! A tabular environment that learners interact with by sampling, without seeing `P`.
+//! Finite environments whose observation is a state index, for the tabular learners.
 
-use rand::Rng;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 use super::mdp::Mdp;
+use crate::env::Env;
 
-/// Sampled interaction with a finite MDP whose rewards are `φᵀw`.
-pub trait TabularEnv {
+/// An [`Env`] with finitely many states, observed as their index.
+pub trait TabularEnv: Env<Obs = usize> {
     /// Number of states.
     fn states(&self) -> usize;
-    /// Number of actions.
-    fn actions(&self) -> usize;
-    /// Number of features d.
-    fn features(&self) -> usize;
     /// Discount γ.
     fn gamma(&self) -> f64;
-    /// A start state for a new episode.
-    fn reset(&mut self, rng: &mut dyn rand::RngCore) -> usize;
-    /// Takes `a` in `s`: the next state, `φ(s, a)` (written into `phi`), and whether the episode
-    /// has ended (the next state is terminal).
-    fn step(&mut self, s: usize, a: usize, rng: &mut dyn rand::RngCore, phi: &mut [f64]) -> (usize, bool);
 }
 
 /// An [`Mdp`] as an environment: episodes start in a uniformly random non-absorbing state and
-/// end on reaching an absorbing one.
+/// end on reaching an absorbing one. Sampling uses a ChaCha8 stream seeded by `reset`.
 pub struct MdpEnv<'m> {
     mdp: &'m Mdp,
     starts: Vec<usize>,
     absorbing: Vec<bool>,
+    state: usize,
+    rng: ChaCha8Rng,
 }
 
 impl<'m> MdpEnv<'m> {
@@ -37,7 +32,7 @@ impl<'m> MdpEnv<'m> {
         if starts.is_empty() {
             starts = (0..mdp.states).collect();
         }
-        MdpEnv { mdp, starts, absorbing }
+        MdpEnv { mdp, starts, absorbing, state: 0, rng: ChaCha8Rng::seed_from_u64(0) }
     }
 
     /// True if `s` is absorbing.
@@ -46,25 +41,31 @@ impl<'m> MdpEnv<'m> {
     }
 }
 
-impl TabularEnv for MdpEnv<'_> {
-    fn states(&self) -> usize {
-        self.mdp.states
-    }
+impl Env for MdpEnv<'_> {
+    type Obs = usize;
     fn actions(&self) -> usize {
         self.mdp.actions
     }
     fn features(&self) -> usize {
         self.mdp.features
     }
+    fn reset(&mut self, seed: u64) -> usize {
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self.state = self.starts[self.rng.random_range(0..self.starts.len())];
+        self.state
+    }
+    fn step(&mut self, action: usize, phi: &mut [f64]) -> (usize, bool) {
+        phi[..self.mdp.features].copy_from_slice(self.mdp.phi(self.state, action));
+        self.state = self.mdp.sample_next(self.state, action, &mut self.rng);
+        (self.state, self.absorbing[self.state])
+    }
+}
+
+impl TabularEnv for MdpEnv<'_> {
+    fn states(&self) -> usize {
+        self.mdp.states
+    }
     fn gamma(&self) -> f64 {
         self.mdp.gamma
-    }
-    fn reset(&mut self, rng: &mut dyn rand::RngCore) -> usize {
-        self.starts[rng.random_range(0..self.starts.len())]
-    }
-    fn step(&mut self, s: usize, a: usize, rng: &mut dyn rand::RngCore, phi: &mut [f64]) -> (usize, bool) {
-        phi.copy_from_slice(self.mdp.phi(s, a));
-        let next = self.mdp.sample_next(s, a, rng);
-        (next, self.absorbing[next])
     }
 }

@@ -11,6 +11,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::env::TabularEnv;
 use super::learn::{q_learning, sfql};
+use crate::env::Env;
 
 const MAP: [&str; 13] = [
     "#############",
@@ -44,6 +45,8 @@ pub struct FourRoom {
     object_class: Vec<usize>,
     start: usize,
     goal: usize,
+    /// The current state.
+    state: usize,
     /// `moves[cell·4 + a]`: the cell reached by action a (up, right, down, left).
     moves: Vec<usize>,
     /// Discount.
@@ -93,7 +96,7 @@ impl FourRoom {
                 moves.push(find(r2, c2).unwrap_or_else(|| find(r, c).unwrap_or(0)));
             }
         }
-        FourRoom { cells, object_at, object_class, start, goal, moves, gamma: 0.95 }
+        FourRoom { cells, object_at, object_class, start, goal, state: 0, moves, gamma: 0.95 }
     }
 
     /// Number of free cells.
@@ -106,30 +109,32 @@ impl FourRoom {
         self.object_class.len()
     }
 
+    /// Puts the agent at state `s` (cell and picked objects), for tests and planners.
+    pub fn set_state(&mut self, s: usize) {
+        self.state = s;
+    }
+
     fn state(&self, cell: usize, mask: usize) -> usize {
         cell << self.objects() | mask
     }
 }
 
-impl TabularEnv for FourRoom {
-    fn states(&self) -> usize {
-        self.cells.len() << self.objects()
-    }
+impl Env for FourRoom {
+    type Obs = usize;
     fn actions(&self) -> usize {
         4
     }
     fn features(&self) -> usize {
         FEATURES
     }
-    fn gamma(&self) -> f64 {
-        self.gamma
+    /// Every episode starts at `S` with all objects in place; the world is deterministic.
+    fn reset(&mut self, _seed: u64) -> usize {
+        self.state = self.state(self.start, 0);
+        self.state
     }
-    fn reset(&mut self, _rng: &mut dyn rand::RngCore) -> usize {
-        self.state(self.start, 0)
-    }
-    fn step(&mut self, s: usize, a: usize, _rng: &mut dyn rand::RngCore, phi: &mut [f64]) -> (usize, bool) {
+    fn step(&mut self, a: usize, phi: &mut [f64]) -> (usize, bool) {
         let n = self.objects();
-        let (cell, mut mask) = (s >> n, s & ((1 << n) - 1));
+        let (cell, mut mask) = (self.state >> n, self.state & ((1 << n) - 1));
         let next = self.moves[cell * 4 + a];
         phi.iter_mut().for_each(|x| *x = 0.0);
         if let Some(o) = self.object_at[next] {
@@ -142,7 +147,17 @@ impl TabularEnv for FourRoom {
         if done {
             phi[CLASSES] = 1.0;
         }
-        (self.state(next, mask), done)
+        self.state = self.state(next, mask);
+        (self.state, done)
+    }
+}
+
+impl TabularEnv for FourRoom {
+    fn states(&self) -> usize {
+        self.cells.len() << self.objects()
+    }
+    fn gamma(&self) -> f64 {
+        self.gamma
     }
 }
 

@@ -178,7 +178,7 @@ pub fn sfql(
         tables.push(SfTable::zeros(env.states(), na, d));
         let i = tables.len() - 1;
         let mut run = TaskRun { total_reward: 0.0, episodes: 0 };
-        let mut s = env.reset(rng);
+        let mut s = env.reset(rng.next_u64());
         let mut t_ep = 0;
         for _ in 0..steps_per_task {
             let (c, a) = if rng.random::<f64>() < epsilon {
@@ -186,7 +186,7 @@ pub fn sfql(
             } else {
                 gpi_choice(&tables, s, w)
             };
-            let (s2, done) = env.step(s, a, rng, &mut phi);
+            let (s2, done) = env.step(a, &mut phi);
             run.total_reward += dot(&phi, w);
             let next_i = (!done).then(|| (s2, tables[i].greedy(s2, w)));
             tables[i].td_update(s, a, &phi, g, next_i);
@@ -198,7 +198,7 @@ pub fn sfql(
             t_ep += 1;
             if done || t_ep >= max_episode_steps {
                 run.episodes += usize::from(done);
-                s = env.reset(rng);
+                s = env.reset(rng.next_u64());
                 t_ep = 0;
             } else {
                 s = s2;
@@ -240,13 +240,13 @@ pub fn q_learning(
         let mut q = vec![0.0; ns * na];
         let mut visits = vec![0u32; ns * na];
         let mut run = TaskRun { total_reward: 0.0, episodes: 0 };
-        let mut s = env.reset(rng);
+        let mut s = env.reset(rng.next_u64());
         let mut t_ep = 0;
         let best =
             |q: &[f64], s: usize| (0..na).fold(0, |b, a| if q[s * na + a] > q[s * na + b] { a } else { b });
         for _ in 0..steps_per_task {
             let a = if rng.random::<f64>() < epsilon { rng.random_range(0..na) } else { best(&q, s) };
-            let (s2, done) = env.step(s, a, rng, &mut phi);
+            let (s2, done) = env.step(a, &mut phi);
             let r = dot(&phi, w);
             run.total_reward += r;
             let i = s * na + a;
@@ -256,7 +256,7 @@ pub fn q_learning(
             t_ep += 1;
             if done || t_ep >= max_episode_steps {
                 run.episodes += usize::from(done);
-                s = env.reset(rng);
+                s = env.reset(rng.next_u64());
                 t_ep = 0;
             } else {
                 s = s2;
