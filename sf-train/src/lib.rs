@@ -7,4 +7,5 @@
 pub mod demo;
 pub mod env;
 pub mod plot;
+pub mod reacher;
 pub mod tabular;

@@ -20,12 +20,16 @@ enum Command {
     /// Tabular SFs on a finite MDP: exact GPI transfer, SF learning, export.
     #[command(subcommand)]
     Tabular(commands::tabular::Tabular),
+    /// The two-joint reacher on rapier2d: rollouts and renders.
+    #[command(subcommand)]
+    Reacher(commands::reacher::ReacherCmd),
 }
 
 fn main() -> ExitCode {
     let result = match Cli::parse().command {
         Command::Demo => commands::demo(),
         Command::Tabular(t) => commands::tabular::run(t),
+        Command::Reacher(r) => commands::reacher::run(r),
     };
     match result {
         Ok(code) => code,
