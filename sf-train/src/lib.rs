@@ -4,6 +4,7 @@
 //!   regression, export to `sf-infer` tabular blobs, the four-room demo.
 //! - [`demo`]: the main job on built-in defaults.
 
+pub mod deep;
 pub mod demo;
 pub mod env;
 pub mod plot;

@@ -11,6 +11,75 @@ use sf_train::reacher::rollout::{record, ScriptedPolicy};
 
 #[derive(Subcommand)]
 pub enum ReacherCmd {
+    /// Train SF-DQN on the four training targets in sequence.
+    Train {
+        /// TOML hyper-parameters.
+        #[arg(long, default_value = "configs/reacher.toml")]
+        config: PathBuf,
+        /// Run directory for checkpoints and curves.
+        #[arg(long)]
+        out: PathBuf,
+        /// Continue the run in --out from its newest checkpoint.
+        #[arg(long)]
+        resume: bool,
+        /// Override the config's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Zero-shot GPI returns on tasks (default: the 8 test targets), against each source and random.
+    Eval {
+        /// A checkpoint or run directory.
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// A task as 12 comma-separated weights; repeat for several.
+        #[arg(long = "w")]
+        w: Vec<String>,
+        /// Episodes per task.
+        #[arg(long, default_value_t = 20)]
+        episodes: usize,
+        /// Seed of the episode starts.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Collect the transfer experiment (bench/reacher_transfer.sh) into results/ and plots.
+    Results {
+        /// Directory holding sfdqn-s{seed} and dqn-t{k}-s{seed}.
+        #[arg(long, default_value = "runs")]
+        runs: PathBuf,
+        /// Seeds, comma-separated.
+        #[arg(long, default_value = "0,1,2")]
+        seeds: String,
+        /// Evaluation episodes per task.
+        #[arg(long, default_value_t = 30)]
+        episodes: usize,
+        /// Output directory for reacher-transfer.json and the plots.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+    },
+    /// The DQN baseline on one target, same budget and width: the normalization's 1.
+    Dqn {
+        /// Target index 0..=11.
+        #[arg(long)]
+        task: usize,
+        /// TOML hyper-parameters (steps_per_task is the budget).
+        #[arg(long, default_value = "configs/reacher.toml")]
+        config: PathBuf,
+        /// Run directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Override the config's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Run one episode and print its constants and every step.
     Rollout {
         /// Episode seed (initial state, and the random policy's actions).
@@ -52,6 +121,18 @@ pub enum ReacherCmd {
 pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
     let cfg = ReacherConfig::default();
     match cmd {
+        ReacherCmd::Train { config, out, resume, seed, quiet } => {
+            return super::deep::train(&config, &out, resume, seed, quiet)
+        }
+        ReacherCmd::Eval { checkpoint, w, episodes, seed, json } => {
+            return super::deep::eval(&checkpoint, &w, episodes, seed, json)
+        }
+        ReacherCmd::Results { runs, seeds, episodes, out } => {
+            return super::deep::results(&runs, &seeds, episodes, &out)
+        }
+        ReacherCmd::Dqn { task, config, out, seed, quiet } => {
+            return super::deep::dqn(task, &config, &out, seed, quiet)
+        }
         ReacherCmd::Rollout { seed, steps, policy, target, json } => {
             let r = record(&cfg, seed, steps, policy, target).map_err(anyhow::Error::msg)?;
             if json {

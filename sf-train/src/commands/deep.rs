@@ -1,0 +1,237 @@
+//! `sf-train reacher train | eval | dqn`.
+
+use std::path::Path;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use sf_train::deep::checkpoint::{read_meta, resolve};
+use sf_train::deep::config::TrainConfig;
+use sf_train::deep::eval::evaluate;
+use sf_train::deep::policy::SfPolicy;
+use sf_train::deep::sfdqn::{one_hot, Objective, Trainer};
+use sf_train::reacher::config::{FEATURES, TEST_TARGETS};
+
+fn bar(total: usize) -> ProgressBar {
+    ProgressBar::new(total as u64).with_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    )
+}
+
+fn load_config(path: &Path, seed: Option<u64>) -> anyhow::Result<TrainConfig> {
+    let mut cfg = TrainConfig::from_file(path)?;
+    if let Some(s) = seed {
+        cfg.seed = s;
+    }
+    Ok(cfg)
+}
+
+/// candle's CPU matmuls parallelise over `RAYON_NUM_THREADS` threads (default: all cores); for
+/// these small matrices the threads cost more than they save (measured 2.3× slower with 2), so
+/// training runs on one thread unless the variable says otherwise. This runs before candle or
+/// any other thread starts, which is what makes setting the variable sound.
+fn single_thread() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+}
+
+fn run_trainer(mut t: Trainer, quiet: bool) -> anyhow::Result<ExitCode> {
+    single_thread();
+    let pb = bar(t.total_steps());
+    if quiet {
+        pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    pb.set_position(t.step as u64);
+    let started = std::time::Instant::now();
+    let first = t.step;
+    let result = t.train(None, |p| {
+        if p.step % 100 == 0 || p.step == p.total {
+            pb.set_position(p.step as u64);
+            let eval = p.eval_return.map(|r| format!("{r:.1}")).unwrap_or_else(|| "–".into());
+            pb.set_message(format!("task {} loss {:.2e} ε {:.2} eval {}", p.task, p.loss, p.epsilon, eval));
+        }
+    });
+    pb.finish_and_clear();
+    let dir = result?;
+    let secs = started.elapsed().as_secs_f64();
+    let steps = t.step - first;
+    println!(
+        "trained {steps} steps, {} updates in {secs:.0} s ({:.0} env steps/s, {:.0} updates/s); checkpoint {}",
+        t.updates,
+        steps as f64 / secs,
+        t.updates as f64 / secs,
+        dir.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `reacher train`.
+pub fn train(
+    config: &Path,
+    out: &Path,
+    resume: bool,
+    seed: Option<u64>,
+    quiet: bool,
+) -> anyhow::Result<ExitCode> {
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let t = if resume {
+        Trainer::resume(out, command).with_context(|| format!("resuming {}", out.display()))?
+    } else {
+        anyhow::ensure!(
+            !out.join("latest").exists(),
+            "{} already holds a run; pass --resume to continue it",
+            out.display()
+        );
+        Trainer::new(load_config(config, seed)?, Objective::train_targets(), out, command)?
+    };
+    run_trainer(t, quiet)
+}
+
+/// `reacher dqn`.
+pub fn dqn(
+    task: usize,
+    config: &Path,
+    out: &Path,
+    seed: Option<u64>,
+    quiet: bool,
+) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(task < FEATURES, "--task {task}: there are {FEATURES} targets, 0..=11");
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let t = Trainer::new(load_config(config, seed)?, Objective::Dqn(one_hot(task)), out, command)?;
+    run_trainer(t, quiet)
+}
+
+/// Parses `--w` values: 12 comma-separated numbers.
+pub fn parse_w(s: &str) -> anyhow::Result<Vec<f64>> {
+    let w: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().with_context(|| format!("--w: {x:?} is not a number")))
+        .collect::<anyhow::Result<_>>()?;
+    anyhow::ensure!(w.len() == FEATURES, "--w has {} values; the reacher has {FEATURES} features", w.len());
+    anyhow::ensure!(w.iter().all(|x| x.is_finite()), "--w values must be finite");
+    Ok(w)
+}
+
+/// `reacher eval`.
+pub fn eval(
+    checkpoint: &Path,
+    ws: &[String],
+    episodes: usize,
+    seed: u64,
+    json: bool,
+) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
+    let dir = resolve(checkpoint)?;
+    let meta = read_meta(&dir)?;
+    anyhow::ensure!(
+        meta.kind == "sfdqn",
+        "{} is a {} checkpoint; eval needs SF-DQN",
+        dir.display(),
+        meta.kind
+    );
+    let vars = candle_nn::VarMap::new();
+    let _net = sf_train::deep::net::SfNet::new(&vars, meta.shape.clone())?;
+    let mut vars = vars;
+    vars.load(dir.join("online.safetensors"))?;
+    let policy = SfPolicy::from_vars(&vars, &meta.shape)?;
+    let tasks: Vec<Vec<f64>> = if ws.is_empty() {
+        TEST_TARGETS.iter().map(|&k| one_hot(k)).collect()
+    } else {
+        ws.iter().map(|s| parse_w(s)).collect::<anyhow::Result<_>>()?
+    };
+    let report = evaluate(
+        &policy,
+        &meta.tasks,
+        &meta.config.reacher,
+        &tasks,
+        episodes,
+        seed,
+        meta.config.epsilon_test,
+    );
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!("{:>28} {:>9} {:>30} {:>9}", "task w", "GPI", "sources", "random");
+        for t in &report.tasks {
+            let src: Vec<String> = t.source_returns.iter().map(|r| format!("{r:.1}")).collect();
+            let nz: Vec<String> =
+                t.w.iter().enumerate().filter(|(_, &x)| x != 0.0).map(|(k, x)| format!("{x}·φ{k}")).collect();
+            println!(
+                "{:>28} {:>9.2} {:>30} {:>9.2}",
+                nz.join("+"),
+                t.gpi_return,
+                src.join(" "),
+                t.random_return
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `reacher results`.
+pub fn results(runs: &Path, seeds: &str, episodes: usize, out: &Path) -> anyhow::Result<ExitCode> {
+    use sf_train::deep::results::{collect, load_policy};
+    use sf_train::plot::{grouped_bars, line_chart, Series};
+    let seeds: Vec<u64> = seeds
+        .split(',')
+        .map(|s| s.trim().parse().with_context(|| format!("--seeds: {s:?}")))
+        .collect::<anyhow::Result<_>>()?;
+    let r = collect(runs, &seeds, episodes)?;
+    std::fs::create_dir_all(out)?;
+    std::fs::write(out.join("reacher-transfer.json"), serde_json::to_string_pretty(&r)?)?;
+    // Bar chart: mean over seeds per test target.
+    let cats: Vec<String> = TEST_TARGETS.iter().map(|k| format!("target {k}")).collect();
+    let mean_of = |f: &dyn Fn(&sf_train::deep::results::Row) -> f64| -> Vec<f64> {
+        TEST_TARGETS
+            .iter()
+            .map(|&k| {
+                let v: Vec<f64> = r.rows.iter().filter(|x| x.target == k).map(f).collect();
+                v.iter().sum::<f64>() / v.len() as f64
+            })
+            .collect()
+    };
+    grouped_bars(
+        &out.join("reacher-zero-shot.png"),
+        &format!("Zero-shot return on the test targets, normalized (random 0, DQN 1), {} seeds", seeds.len()),
+        "normalized return",
+        &cats,
+        &[
+            ("SF-DQN + GPI (zero-shot)", mean_of(&|x| x.normalized_gpi)),
+            ("best single source", mean_of(&|x| x.normalized_best_source)),
+            ("DQN on the task", vec![1.0; TEST_TARGETS.len()]),
+        ],
+    )?;
+    // Learning curves per training task, seed 0.
+    let (_, meta) = load_policy(&runs.join(format!("sfdqn-s{}", seeds[0])))?;
+    let series: Vec<Series> = (0..meta.tasks.len())
+        .map(|j| Series {
+            label: ["task 0 (target 0)", "task 1 (target 1)", "task 2 (target 2)", "task 3 (target 3)"]
+                .get(j)
+                .copied()
+                .unwrap_or("task"),
+            points: meta
+                .history
+                .iter()
+                .filter(|h| h.task == j)
+                .map(|h| (h.step as f64, h.eval_return))
+                .collect(),
+        })
+        .collect();
+    line_chart(
+        &out.join("reacher-learning-curves.png"),
+        "SF-DQN learning curves (GPI return on the current training task)",
+        "environment steps",
+        "return (100 steps)",
+        &series,
+    )?;
+    for row in &r.rows {
+        println!(
+            "seed {} target {:>2}: GPI {:>7.2}  best source {:>7.2}  DQN {:>7.2}  random {:>7.2}  normalized {:.3}",
+            row.seed, row.target, row.gpi, row.best_source, row.dqn, row.random, row.normalized_gpi
+        );
+    }
+    println!("mean normalized zero-shot GPI return: {:.3} ± {:.3} over {} seeds", r.mean, r.std, seeds.len());
+    Ok(ExitCode::SUCCESS)
+}

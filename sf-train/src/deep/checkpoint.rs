@@ -1,0 +1,120 @@
+//! Checkpoints: safetensors weights plus a small JSON of metadata, written crash-safely.
+//!
+//! Layout of a run directory:
+//! ```text
+//! runs/NAME/
+//!   latest                      name of the newest complete checkpoint (replaced by rename)
+//!   ckpt-000020000/online.safetensors, target.safetensors, meta.json
+//! ```
+//! A checkpoint directory is written completely under a temporary name and renamed into place;
+//! only then is `latest` replaced (write `latest.tmp`, rename). A kill at any moment leaves the
+//! previous checkpoint intact and `latest` pointing at a complete one. Older checkpoints are
+//! removed after the switch, keeping the newest two.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use candle_nn::VarMap;
+use serde::{Deserialize, Serialize};
+
+use super::config::TrainConfig;
+use super::net::NetShape;
+
+/// One point of a learning curve.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalPoint {
+    /// Environment steps so far.
+    pub step: usize,
+    /// The training task being learned.
+    pub task: usize,
+    /// Mean evaluation return (GPI over the policies learned so far, on that task).
+    pub eval_return: f64,
+    /// Mean training loss since the previous point.
+    pub loss: f64,
+}
+
+/// What a checkpoint's `meta.json` holds.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Meta {
+    /// `"sfdqn"` or `"dqn"`.
+    pub kind: String,
+    /// Network shape.
+    pub shape: NetShape,
+    /// The training configuration.
+    pub config: TrainConfig,
+    /// The task weights of each policy, in the network's feature space.
+    pub tasks: Vec<Vec<f64>>,
+    /// For DQN: the 12-feature task whose reward `φᵀw` it learned.
+    pub dqn_task: Option<Vec<f64>>,
+    /// Environment steps taken.
+    pub step: usize,
+    /// Gradient updates taken.
+    pub updates: usize,
+    /// Position of the ChaCha8 stream, as a decimal string (u128).
+    pub rng_word_pos: String,
+    /// Learning curve so far.
+    pub history: Vec<EvalPoint>,
+    /// Training wall time so far (s).
+    pub wall_seconds: f64,
+    /// The command that produced it.
+    pub command: String,
+}
+
+/// Writes a checkpoint atomically and points `latest` at it.
+pub fn save(run: &Path, online: &VarMap, target: &VarMap, meta: &Meta) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(run).with_context(|| format!("creating {}", run.display()))?;
+    let name = format!("ckpt-{:09}", meta.step);
+    let tmp = run.join(format!(".{name}.tmp"));
+    let dir = run.join(&name);
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp)?;
+    }
+    std::fs::create_dir_all(&tmp)?;
+    online.save(tmp.join("online.safetensors"))?;
+    target.save(tmp.join("target.safetensors"))?;
+    std::fs::write(tmp.join("meta.json"), serde_json::to_string_pretty(meta)?)?;
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir)?;
+    }
+    std::fs::rename(&tmp, &dir)?;
+    let latest_tmp = run.join("latest.tmp");
+    std::fs::write(&latest_tmp, &name)?;
+    std::fs::rename(&latest_tmp, run.join("latest"))?;
+    // Keep the newest two complete checkpoints.
+    let mut old: Vec<PathBuf> = std::fs::read_dir(run)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("ckpt-")))
+        .collect();
+    old.sort();
+    for p in old.iter().rev().skip(2) {
+        let _ = std::fs::remove_dir_all(p);
+    }
+    Ok(dir)
+}
+
+/// The newest complete checkpoint of a run directory — or the directory itself if it is a
+/// checkpoint (holds `meta.json`).
+pub fn resolve(path: &Path) -> anyhow::Result<PathBuf> {
+    if path.join("meta.json").exists() {
+        return Ok(path.to_path_buf());
+    }
+    let latest = path.join("latest");
+    let name = std::fs::read_to_string(&latest).with_context(|| {
+        format!("{} is neither a checkpoint (no meta.json) nor a run (no latest)", path.display())
+    })?;
+    let dir = path.join(name.trim());
+    anyhow::ensure!(
+        dir.join("meta.json").exists(),
+        "{} names {}, which is incomplete",
+        latest.display(),
+        dir.display()
+    );
+    Ok(dir)
+}
+
+/// Reads a checkpoint's metadata.
+pub fn read_meta(dir: &Path) -> anyhow::Result<Meta> {
+    let p = dir.join("meta.json");
+    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))
+}

@@ -1,0 +1,167 @@
+//! The SF-DQN training configuration, read from TOML (`configs/reacher.toml`).
+
+use serde::{Deserialize, Serialize};
+
+use crate::reacher::config::ReacherConfig;
+
+/// How the policies share the network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Layout {
+    /// One trunk, one head of A×d per policy: the trunk runs once per decision on the MCU.
+    Shared,
+    /// One trunk and head per policy.
+    PerPolicy,
+}
+
+/// Hyper-parameters of SF-DQN (and of the DQN baseline, which uses the same budget and width).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Seed of everything: network init, replay sampling, exploration, episodes.
+    pub seed: u64,
+    /// Discount γ.
+    pub gamma: f64,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Minibatch size.
+    pub batch: usize,
+    /// Replay capacity (transitions).
+    pub replay: usize,
+    /// Hard target-network sync every this many updates.
+    pub target_sync: usize,
+    /// ε of the ε-greedy GPI behaviour while training.
+    pub epsilon_train: f64,
+    /// ε used by evaluation.
+    pub epsilon_test: f64,
+    /// Environment steps per training task.
+    pub steps_per_task: usize,
+    /// Environment steps before the first update of each task.
+    pub warmup: usize,
+    /// Gradient updates per environment step.
+    pub updates_per_step: usize,
+    /// Hidden widths of the trunk.
+    pub hidden: Vec<usize>,
+    /// Shared or per-policy trunk.
+    pub layout: Layout,
+    /// Evaluate every this many environment steps.
+    pub eval_every: usize,
+    /// Episodes per evaluation.
+    pub eval_episodes: usize,
+    /// Checkpoint every this many environment steps.
+    pub checkpoint_every: usize,
+    /// The environment.
+    #[serde(default)]
+    pub reacher: ReacherConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            seed: 0,
+            gamma: 0.9,
+            lr: 1e-3,
+            batch: 32,
+            replay: 1_000_000,
+            target_sync: 1000,
+            epsilon_train: 0.1,
+            epsilon_test: 0.03,
+            steps_per_task: 100_000,
+            warmup: 1000,
+            updates_per_step: 1,
+            hidden: vec![64, 64],
+            layout: Layout::Shared,
+            eval_every: 10_000,
+            eval_episodes: 8,
+            checkpoint_every: 10_000,
+            reacher: ReacherConfig::default(),
+        }
+    }
+}
+
+/// A config file that could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// TOML syntax or a field of the wrong type or name (the message names it).
+    #[error("{path}: {message}")]
+    Parse {
+        /// The file.
+        path: String,
+        /// The parser's message, which names the field and line.
+        message: String,
+    },
+    /// A value out of its range.
+    #[error("{path}: {message}")]
+    Invalid {
+        /// The file.
+        path: String,
+        /// What is wrong, naming the field.
+        message: String,
+    },
+}
+
+impl TrainConfig {
+    /// Reads and validates a TOML config.
+    pub fn from_file(path: &std::path::Path) -> Result<TrainConfig, ConfigError> {
+        let p = path.display().to_string();
+        let text =
+            std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: p.clone(), source })?;
+        Self::from_toml(&text).map_err(|e| match e {
+            ConfigError::Parse { message, .. } => ConfigError::Parse { path: p.clone(), message },
+            ConfigError::Invalid { message, .. } => ConfigError::Invalid { path: p.clone(), message },
+            other => other,
+        })
+    }
+
+    /// Parses and validates TOML text.
+    pub fn from_toml(text: &str) -> Result<TrainConfig, ConfigError> {
+        let cfg: TrainConfig = toml::from_str(text)
+            .map_err(|e| ConfigError::Parse { path: "<toml>".into(), message: e.to_string() })?;
+        cfg.validate().map_err(|message| ConfigError::Invalid { path: "<toml>".into(), message })?;
+        Ok(cfg)
+    }
+
+    /// Checks every field, naming the first bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(0.0..1.0).contains(&self.gamma) {
+            return Err(format!("gamma = {} is outside [0, 1)", self.gamma));
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return Err(format!("lr = {} must be positive", self.lr));
+        }
+        for (name, v) in [
+            ("batch", self.batch),
+            ("replay", self.replay),
+            ("target_sync", self.target_sync),
+            ("steps_per_task", self.steps_per_task),
+            ("updates_per_step", self.updates_per_step),
+            ("eval_every", self.eval_every),
+            ("eval_episodes", self.eval_episodes),
+            ("checkpoint_every", self.checkpoint_every),
+        ] {
+            if v == 0 {
+                return Err(format!("{name} must be at least 1"));
+            }
+        }
+        for (name, e) in [("epsilon_train", self.epsilon_train), ("epsilon_test", self.epsilon_test)] {
+            if !(0.0..=1.0).contains(&e) {
+                return Err(format!("{name} = {e} is outside [0, 1]"));
+            }
+        }
+        if self.hidden.is_empty() || self.hidden.iter().any(|&h| h == 0) {
+            return Err("hidden must list at least one positive width".into());
+        }
+        if self.batch > self.replay {
+            return Err(format!("batch = {} exceeds replay = {}", self.batch, self.replay));
+        }
+        self.reacher.validate()
+    }
+}

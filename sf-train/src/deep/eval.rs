@@ -1,0 +1,119 @@
+//! Evaluation: returns of GPI, of each source policy alone, and of a random policy, from episode
+//! starts fixed by a seed, so results repeat.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use super::policy::{gpi_argmax, SfPolicy};
+use crate::env::Env;
+use crate::reacher::config::{ReacherConfig, ACTIONS, FEATURES};
+use crate::reacher::env::Reacher;
+
+/// Seed of evaluation episode `k`: disjoint from training episodes.
+pub fn eval_seed(seed: u64, k: usize) -> u64 {
+    0xE7A1_0000_0000_0000 ^ (seed << 20) ^ k as u64
+}
+
+/// Undiscounted return `Σ_t φ_tᵀ w` of one episode, acting by `choose(Ψ̂(s))` with probability
+/// 1 − ε and uniformly otherwise.
+pub fn episode_return(
+    policy: &SfPolicy,
+    env: &mut Reacher,
+    w: &[f64],
+    seed: u64,
+    epsilon: f64,
+    choose: &mut dyn FnMut(&[f32]) -> usize,
+) -> f64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xACE);
+    let mut obs = env.reset(seed);
+    let mut phi = [0.0; FEATURES];
+    let mut ret = 0.0;
+    loop {
+        let a = if rng.random::<f64>() < epsilon {
+            rng.random_range(0..ACTIONS)
+        } else {
+            choose(&policy.psi(&obs))
+        };
+        let (next, done) = env.step(a, &mut phi);
+        ret += phi.iter().zip(w).map(|(p, w)| p * w).sum::<f64>();
+        if done {
+            return ret;
+        }
+        obs = next;
+    }
+}
+
+/// Mean return over `episodes` evaluation episodes.
+pub fn mean_return(
+    policy: &SfPolicy,
+    cfg: &ReacherConfig,
+    w: &[f64],
+    episodes: usize,
+    seed: u64,
+    epsilon: f64,
+    mut choose: impl FnMut(&[f32]) -> usize,
+) -> f64 {
+    let Ok(mut env) = Reacher::new(cfg.clone()) else { return f64::NAN };
+    (0..episodes)
+        .map(|k| episode_return(policy, &mut env, w, eval_seed(seed, k), epsilon, &mut choose))
+        .sum::<f64>()
+        / episodes as f64
+}
+
+/// One task's evaluation.
+#[derive(Debug, Clone, Serialize)]
+pub struct TaskEval {
+    /// The task.
+    pub w: Vec<f64>,
+    /// GPI over every source policy.
+    pub gpi_return: f64,
+    /// Each source policy alone, acting greedily on its own task.
+    pub source_returns: Vec<f64>,
+    /// Uniformly random actions.
+    pub random_return: f64,
+}
+
+/// The `reacher eval` output.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    /// Episodes per task.
+    pub episodes: usize,
+    /// The seed of the episode starts.
+    pub seed: u64,
+    /// ε of the evaluated policies.
+    pub epsilon: f64,
+    /// One entry per task.
+    pub tasks: Vec<TaskEval>,
+}
+
+/// Evaluates GPI, each source and random on every task in `ws`.
+pub fn evaluate(
+    policy: &SfPolicy,
+    sources: &[Vec<f64>],
+    cfg: &ReacherConfig,
+    ws: &[Vec<f64>],
+    episodes: usize,
+    seed: u64,
+    epsilon: f64,
+) -> EvalReport {
+    let (a, d) = (policy.shape.actions, policy.shape.features);
+    let p = sources.len();
+    let tasks = ws
+        .iter()
+        .map(|w| {
+            let gpi_return =
+                mean_return(policy, cfg, w, episodes, seed, epsilon, |psi| gpi_argmax(psi, a, d, w, 0..p).1);
+            let source_returns = (0..p)
+                .map(|j| {
+                    mean_return(policy, cfg, w, episodes, seed, epsilon, |psi| {
+                        gpi_argmax(psi, a, d, &sources[j], j..=j).1
+                    })
+                })
+                .collect();
+            let random_return = mean_return(policy, cfg, w, episodes, seed, 1.0, |_| 0);
+            TaskEval { w: w.clone(), gpi_return, source_returns, random_return }
+        })
+        .collect();
+    EvalReport { episodes, seed, epsilon, tasks }
+}

@@ -1,0 +1,11 @@
+//! Deep SF-DQN on the reacher with candle: configuration, network, replay, training with
+//! checkpoints, and evaluation.
+
+pub mod checkpoint;
+pub mod config;
+pub mod eval;
+pub mod net;
+pub mod policy;
+pub mod replay;
+pub mod results;
+pub mod sfdqn;

@@ -1,0 +1,109 @@
+//! The trained SF network as plain f32 arrays: fast single-observation inference for acting and
+//! evaluation, and the float reference that quantization (export) is measured against.
+
+use candle_nn::VarMap;
+
+use super::config::Layout;
+use super::net::NetShape;
+
+/// One dense layer, `y = W x + b`, `W` row-major `[out][in]`.
+#[derive(Debug, Clone)]
+pub struct DenseF32 {
+    /// Weights, `out × in`.
+    pub w: Vec<f32>,
+    /// Biases.
+    pub b: Vec<f32>,
+    /// Inputs per row.
+    pub cols: usize,
+}
+
+impl DenseF32 {
+    fn apply(&self, x: &[f32], relu: bool, out: &mut Vec<f32>) {
+        out.clear();
+        for (row, &b) in self.w.chunks_exact(self.cols).zip(&self.b) {
+            let y = row.iter().zip(x).map(|(w, x)| w * x).sum::<f32>() + b;
+            out.push(if relu { y.max(0.0) } else { y });
+        }
+    }
+}
+
+/// An SF network in f32.
+#[derive(Debug, Clone)]
+pub struct SfPolicy {
+    /// Shape.
+    pub shape: NetShape,
+    /// `trunks[t][l]`.
+    pub trunks: Vec<Vec<DenseF32>>,
+    /// One head per policy, rows `a·d + k`.
+    pub heads: Vec<DenseF32>,
+}
+
+fn dense(vars: &VarMap, name: &str) -> anyhow::Result<DenseF32> {
+    let data = vars.data().lock().map_err(|_| anyhow::anyhow!("poisoned var map"))?;
+    let get = |n: String| data.get(&n).cloned().ok_or_else(|| anyhow::anyhow!("checkpoint lacks {n}"));
+    let w = get(format!("{name}.weight"))?;
+    let b = get(format!("{name}.bias"))?;
+    let cols = w.as_tensor().dim(1)?;
+    Ok(DenseF32 { w: w.as_tensor().flatten_all()?.to_vec1()?, b: b.as_tensor().to_vec1()?, cols })
+}
+
+impl SfPolicy {
+    /// Copies the weights out of a var map.
+    pub fn from_vars(vars: &VarMap, shape: &NetShape) -> anyhow::Result<SfPolicy> {
+        let trunks = (0..shape.trunks())
+            .map(|t| (0..shape.hidden.len()).map(|l| dense(vars, &format!("trunk{t}.{l}"))).collect())
+            .collect::<anyhow::Result<_>>()?;
+        let heads =
+            (0..shape.policies).map(|j| dense(vars, &format!("head{j}"))).collect::<anyhow::Result<_>>()?;
+        Ok(SfPolicy { shape: shape.clone(), trunks, heads })
+    }
+
+    /// Ψ̂(obs) flattened `(j·A + a)·d + k`.
+    pub fn psi(&self, obs: &[f64]) -> Vec<f32> {
+        let x: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        let mut trunk_out = |t: usize| {
+            a.clear();
+            a.extend_from_slice(&x);
+            for layer in &self.trunks[t] {
+                layer.apply(&a, true, &mut b);
+                std::mem::swap(&mut a, &mut b);
+            }
+            a.clone()
+        };
+        let shared = matches!(self.shape.layout, Layout::Shared).then(|| trunk_out(0));
+        let mut out = Vec::with_capacity(self.shape.policies * self.shape.actions * self.shape.features);
+        let mut y = Vec::new();
+        for (j, head) in self.heads.iter().enumerate() {
+            let h = match &shared {
+                Some(h) => h.clone(),
+                None => trunk_out(j),
+            };
+            head.apply(&h, false, &mut y);
+            out.extend_from_slice(&y);
+        }
+        out
+    }
+}
+
+/// `Q_j(a) = ψ̂_j(a)ᵀ w` for the listed policies: `(policy, action, q)` of the GPI argmax, ties to
+/// the lowest action then the lowest policy.
+pub fn gpi_argmax(
+    psi: &[f32],
+    actions: usize,
+    features: usize,
+    w: &[f64],
+    policies: impl Iterator<Item = usize>,
+) -> (usize, usize, f64) {
+    let mut best = (0, 0, f64::NEG_INFINITY);
+    for j in policies {
+        for a in 0..actions {
+            let row = &psi[(j * actions + a) * features..][..features];
+            let q: f64 = row.iter().zip(w).map(|(p, w)| f64::from(*p) * w).sum();
+            if q > best.2 || (q == best.2 && a < best.1) {
+                best = (j, a, q);
+            }
+        }
+    }
+    best
+}

@@ -1,0 +1,119 @@
+//! The transfer experiment's table: for each seed and test task, the zero-shot GPI return, the
+//! best single source, DQN trained on that task alone, and random, normalized so that random is
+//! 0 and DQN is 1.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::checkpoint::{read_meta, resolve};
+use super::eval::{evaluate, mean_return};
+use super::net::SfNet;
+use super::policy::{gpi_argmax, SfPolicy};
+use super::sfdqn::one_hot;
+use crate::reacher::config::{ACTIONS, TEST_TARGETS};
+
+/// Loads a checkpoint's f32 policy and metadata.
+pub fn load_policy(path: &Path) -> anyhow::Result<(SfPolicy, super::checkpoint::Meta)> {
+    let dir = resolve(path)?;
+    let meta = read_meta(&dir)?;
+    let mut vars = candle_nn::VarMap::new();
+    let _net = SfNet::new(&vars, meta.shape.clone())?;
+    vars.load(dir.join("online.safetensors"))?;
+    Ok((SfPolicy::from_vars(&vars, &meta.shape)?, meta))
+}
+
+/// One seed × test task.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// Seed.
+    pub seed: u64,
+    /// Target index.
+    pub target: usize,
+    /// Zero-shot GPI return.
+    pub gpi: f64,
+    /// Best single source policy's return.
+    pub best_source: f64,
+    /// DQN trained on this task alone, same budget and width.
+    pub dqn: f64,
+    /// Random policy.
+    pub random: f64,
+    /// `(gpi − random) / (dqn − random)`.
+    pub normalized_gpi: f64,
+    /// `(best_source − random) / (dqn − random)`.
+    pub normalized_best_source: f64,
+}
+
+/// The whole table with its summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct TransferResults {
+    /// Evaluation episodes per entry.
+    pub episodes: usize,
+    /// Every seed × task.
+    pub rows: Vec<Row>,
+    /// Per seed: mean normalized GPI over the 8 test tasks.
+    pub per_seed_mean: Vec<(u64, f64)>,
+    /// Mean over seeds of the per-seed means.
+    pub mean: f64,
+    /// Sample standard deviation over seeds.
+    pub std: f64,
+    /// Training wall time of each SF-DQN run (s).
+    pub sfdqn_wall_seconds: Vec<f64>,
+}
+
+/// Evaluates `runs/sfdqn-s{seed}` and `runs/dqn-t{k}-s{seed}`.
+pub fn collect(runs: &Path, seeds: &[u64], episodes: usize) -> anyhow::Result<TransferResults> {
+    let mut rows = Vec::new();
+    let mut walls = Vec::new();
+    for &seed in seeds {
+        let (policy, meta) = load_policy(&runs.join(format!("sfdqn-s{seed}")))?;
+        walls.push(meta.wall_seconds);
+        let ws: Vec<Vec<f64>> = TEST_TARGETS.iter().map(|&k| one_hot(k)).collect();
+        // Episode starts fixed by a seed distinct from training.
+        let eval_seed = 1000 + seed;
+        let report = evaluate(
+            &policy,
+            &meta.tasks,
+            &meta.config.reacher,
+            &ws,
+            episodes,
+            eval_seed,
+            meta.config.epsilon_test,
+        );
+        for (t, &k) in report.tasks.iter().zip(TEST_TARGETS.iter()) {
+            let (q, qm) = load_policy(&runs.join(format!("dqn-t{k}-s{seed}")))?;
+            let dqn = mean_return(
+                &q,
+                &qm.config.reacher,
+                &t.w,
+                episodes,
+                eval_seed,
+                qm.config.epsilon_test,
+                |psi| gpi_argmax(psi, ACTIONS, 1, &[1.0], 0..1).1,
+            );
+            let best = t.source_returns.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let norm = |x: f64| (x - t.random_return) / (dqn - t.random_return);
+            rows.push(Row {
+                seed,
+                target: k,
+                gpi: t.gpi_return,
+                best_source: best,
+                dqn,
+                random: t.random_return,
+                normalized_gpi: norm(t.gpi_return),
+                normalized_best_source: norm(best),
+            });
+        }
+    }
+    let per_seed_mean: Vec<(u64, f64)> = seeds
+        .iter()
+        .map(|&s| {
+            let v: Vec<f64> = rows.iter().filter(|r| r.seed == s).map(|r| r.normalized_gpi).collect();
+            (s, v.iter().sum::<f64>() / v.len() as f64)
+        })
+        .collect();
+    let n = per_seed_mean.len() as f64;
+    let mean = per_seed_mean.iter().map(|x| x.1).sum::<f64>() / n;
+    let std = (per_seed_mean.iter().map(|x| (x.1 - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+    Ok(TransferResults { episodes, rows, per_seed_mean, mean, std, sfdqn_wall_seconds: walls })
+}

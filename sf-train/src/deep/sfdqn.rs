@@ -1,0 +1,392 @@
+//! SF-DQN (Barreto et al. 2017, as in the seed) and, as its special case, DQN.
+//!
+//! Loss: `L = E[(φ + γ ψ̂_j(s', π_j(s'); θ⁻) − ψ̂_j(s, a; θ))²]` with `π_j(s') = argmax_a
+//! ψ̂_j(s', a; θ⁻)ᵀ w_j`, semi-gradient, a replay buffer, a target network θ⁻ synced hard every
+//! `target_sync` updates, and ε-greedy behaviour. The training tasks come in sequence; on task i
+//! every update trains the SFs of every policy learned so far (j ≤ i) on the same minibatch, and
+//! the behaviour is GPI over them: `a = argmax_a max_{j≤i} ψ̂_j(s, a)ᵀ w_i`.
+//!
+//! DQN is the same machine with one policy, one feature `φ' = φᵀw` and `w' = [1]`: then ψ̂ is Q.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::checkpoint::{self, EvalPoint, Meta};
+use super::config::TrainConfig;
+use super::eval::mean_return;
+use super::net::{all_finite, copy_vars, seeded_init, NetShape, SfNet};
+use super::policy::{gpi_argmax, SfPolicy};
+use super::replay::Replay;
+use crate::env::Env;
+use crate::reacher::config::{ACTIONS, FEATURES, OBS_DIM, TARGETS, TRAIN_TARGETS};
+use crate::reacher::env::{Observation, Reacher};
+
+/// What is being learned.
+#[derive(Debug, Clone)]
+pub enum Objective {
+    /// SFs for these 12-feature tasks, in sequence.
+    Sf(Vec<Vec<f64>>),
+    /// DQN for the reward `φᵀw` of one 12-feature task.
+    Dqn(Vec<f64>),
+}
+
+impl Objective {
+    /// SF-DQN on the four training targets (one-hot w).
+    pub fn train_targets() -> Objective {
+        Objective::Sf(TRAIN_TARGETS.iter().map(|&k| one_hot(k)).collect())
+    }
+}
+
+/// The one-hot task for target `k`.
+pub fn one_hot(k: usize) -> Vec<f64> {
+    let mut w = vec![0.0; TARGETS.len()];
+    w[k] = 1.0;
+    w
+}
+
+/// Training stopped on a NaN or infinity.
+#[derive(Debug, thiserror::Error)]
+#[error("non-finite {what} at environment step {step} (update {update}); training stopped, the last good checkpoint is kept{}", .kept.as_ref().map(|p| format!(" at {}", p.display())).unwrap_or_default())]
+pub struct NonFinite {
+    /// What was not finite: "loss", "weights" or "features".
+    pub what: &'static str,
+    /// Environment step.
+    pub step: usize,
+    /// Gradient update.
+    pub update: usize,
+    /// The newest checkpoint on disk.
+    pub kept: Option<PathBuf>,
+}
+
+/// Progress reported to the caller after every environment step.
+#[derive(Debug, Clone, Copy)]
+pub struct Progress {
+    /// Environment steps done.
+    pub step: usize,
+    /// Total environment steps.
+    pub total: usize,
+    /// Current training task.
+    pub task: usize,
+    /// Running mean of the loss.
+    pub loss: f64,
+    /// Current ε.
+    pub epsilon: f64,
+    /// Latest evaluation return, if any.
+    pub eval_return: Option<f64>,
+}
+
+/// The trainer's whole state.
+pub struct Trainer {
+    /// The configuration.
+    pub cfg: TrainConfig,
+    kind: &'static str,
+    /// Task weights per policy in the network's feature space.
+    tasks: Vec<Vec<f64>>,
+    dqn_task: Option<Vec<f64>>,
+    shape: NetShape,
+    online: VarMap,
+    net: SfNet,
+    target: VarMap,
+    target_net: SfNet,
+    opt: AdamW,
+    replay: Replay,
+    rng: ChaCha8Rng,
+    env: Reacher,
+    obs: Observation,
+    /// Environment steps taken.
+    pub step: usize,
+    /// Updates taken.
+    pub updates: usize,
+    /// The learning curve.
+    pub history: Vec<EvalPoint>,
+    wall_before: f64,
+    run: PathBuf,
+    command: String,
+    last_checkpoint: Option<PathBuf>,
+    loss_sum: f64,
+    loss_n: usize,
+    loss_ema: f64,
+    /// Test hook: poison the loss at this update, to exercise the NaN path.
+    pub poison_at_update: Option<usize>,
+}
+
+impl Trainer {
+    /// A fresh trainer writing to `run`.
+    pub fn new(
+        cfg: TrainConfig,
+        objective: Objective,
+        run: &Path,
+        command: String,
+    ) -> anyhow::Result<Trainer> {
+        cfg.validate().map_err(anyhow::Error::msg)?;
+        let (kind, tasks, dqn_task, features) = match objective {
+            Objective::Sf(ws) => ("sfdqn", ws, None, FEATURES),
+            Objective::Dqn(w) => ("dqn", vec![vec![1.0]], Some(w), 1),
+        };
+        let shape = NetShape {
+            inputs: OBS_DIM,
+            hidden: cfg.hidden.clone(),
+            policies: tasks.len(),
+            actions: ACTIONS,
+            features,
+            layout: cfg.layout,
+        };
+        let online = VarMap::new();
+        let net = SfNet::new(&online, shape.clone())?;
+        seeded_init(&online, cfg.seed)?;
+        let target = VarMap::new();
+        let target_net = SfNet::new(&target, shape.clone())?;
+        copy_vars(&online, &target)?;
+        let opt = AdamW::new(
+            online.all_vars(),
+            ParamsAdamW { lr: cfg.lr, weight_decay: 0.0, ..ParamsAdamW::default() },
+        )?;
+        let mut env = Reacher::new(cfg.reacher.clone()).map_err(anyhow::Error::msg)?;
+        let obs = env.reset(episode_seed(cfg.seed, 0));
+        Ok(Trainer {
+            replay: Replay::new(cfg.replay, features),
+            rng: ChaCha8Rng::seed_from_u64(cfg.seed),
+            cfg,
+            kind,
+            tasks,
+            dqn_task,
+            shape,
+            online,
+            net,
+            target,
+            target_net,
+            opt,
+            env,
+            obs,
+            step: 0,
+            updates: 0,
+            history: Vec::new(),
+            wall_before: 0.0,
+            run: run.to_path_buf(),
+            command,
+            last_checkpoint: None,
+            loss_sum: 0.0,
+            loss_n: 0,
+            loss_ema: f64::NAN,
+            poison_at_update: None,
+        })
+    }
+
+    /// Resumes from the newest checkpoint of `run`: weights, target weights, counters, RNG
+    /// position and learning curve. The replay buffer and Adam's moments are not saved (the
+    /// buffer is up to 130 MB); they refill during a fresh warm-up of `warmup` steps, and the
+    /// episode in progress restarts.
+    pub fn resume(run: &Path, command: String) -> anyhow::Result<Trainer> {
+        let dir = checkpoint::resolve(run)?;
+        let meta = checkpoint::read_meta(&dir)?;
+        let objective = match &meta.dqn_task {
+            Some(w) => Objective::Dqn(w.clone()),
+            None => Objective::Sf(meta.tasks.clone()),
+        };
+        let mut t = Trainer::new(meta.config.clone(), objective, run, command)?;
+        t.online.load(dir.join("online.safetensors"))?;
+        t.target.load(dir.join("target.safetensors"))?;
+        t.step = meta.step;
+        t.updates = meta.updates;
+        t.history = meta.history.clone();
+        t.wall_before = meta.wall_seconds;
+        t.rng.set_word_pos(meta.rng_word_pos.parse::<u128>()?);
+        t.obs = t.env.reset(episode_seed(t.cfg.seed, t.step as u64));
+        t.last_checkpoint = Some(dir);
+        Ok(t)
+    }
+
+    /// Total environment steps of the whole run.
+    pub fn total_steps(&self) -> usize {
+        self.tasks.len() * self.cfg.steps_per_task
+    }
+
+    fn task(&self) -> usize {
+        (self.step / self.cfg.steps_per_task).min(self.tasks.len() - 1)
+    }
+
+    /// Maps the environment's 12 features to the network's feature space.
+    fn features(&self, phi: &[f64; FEATURES]) -> Vec<f64> {
+        match &self.dqn_task {
+            None => phi.to_vec(),
+            Some(w) => vec![phi.iter().zip(w).map(|(a, b)| a * b).sum()],
+        }
+    }
+
+    fn act(&mut self) -> anyhow::Result<usize> {
+        if self.rng.random::<f64>() < self.cfg.epsilon_train {
+            return Ok(self.rng.random_range(0..ACTIONS));
+        }
+        let x = Tensor::from_vec(
+            self.obs.iter().map(|&v| v as f32).collect::<Vec<_>>(),
+            (1, OBS_DIM),
+            &Device::Cpu,
+        )?;
+        let psi: Vec<f32> = self.net.forward(&x)?.flatten_all()?.to_vec1()?;
+        let i = self.task();
+        Ok(gpi_argmax(&psi, ACTIONS, self.shape.features, &self.tasks[i], 0..=i).1)
+    }
+
+    fn update(&mut self, task: usize) -> anyhow::Result<f64> {
+        let b = self.cfg.batch;
+        let (p, d) = (self.shape.policies, self.shape.features);
+        let batch = self.replay.sample(b, &mut self.rng);
+        let dev = Device::Cpu;
+        let obs = Tensor::from_vec(batch.obs, (b, OBS_DIM), &dev)?;
+        let next = Tensor::from_vec(batch.next_obs, (b, OBS_DIM), &dev)?;
+        let phi = Tensor::from_vec(batch.phi, (b, 1, d), &dev)?;
+        let act =
+            Tensor::from_vec(batch.action, (b, 1, 1, 1), &dev)?.broadcast_as((b, p, 1, d))?.contiguous()?;
+        let pred = self.net.forward(&obs)?.gather(&act, 2)?.squeeze(2)?;
+        // Target: a'_j = argmax_a ψ⁻_j(s', a)ᵀ w_j, y_j = φ + γ ψ⁻_j(s', a'_j).
+        let next_psi = self.target_net.forward(&next)?.detach();
+        let w: Vec<f32> = self.tasks.iter().flatten().map(|&x| x as f32).collect();
+        let w = Tensor::from_vec(w, (1, p, 1, d), &dev)?;
+        let greedy = next_psi.broadcast_mul(&w)?.sum_keepdim(3)?.argmax_keepdim(2)?; // [B,P,1,1]
+        let greedy = greedy.broadcast_as((b, p, 1, d))?.contiguous()?;
+        let boot = next_psi.gather(&greedy, 2)?.squeeze(2)?;
+        let y = phi.broadcast_add(&(boot * self.cfg.gamma)?)?;
+        let active = task + 1;
+        let mask: Vec<f32> = (0..p).map(|j| if j < active { 1.0 } else { 0.0 }).collect();
+        let mask = Tensor::from_vec(mask, (1, p, 1), &dev)?;
+        let err = (pred - y)?.sqr()?.broadcast_mul(&mask)?;
+        let mut loss = (err.sum_all()? / (b * active * d) as f64)?;
+        if self.poison_at_update == Some(self.updates) {
+            loss = (loss * f64::NAN)?;
+        }
+        let value = loss.to_dtype(DType::F64)?.to_scalar::<f64>()?;
+        if !value.is_finite() {
+            return Err(self.non_finite("loss").into());
+        }
+        self.opt.backward_step(&loss)?;
+        self.updates += 1;
+        if self.updates % self.cfg.target_sync == 0 {
+            copy_vars(&self.online, &self.target)?;
+        }
+        Ok(value)
+    }
+
+    fn non_finite(&self, what: &'static str) -> NonFinite {
+        NonFinite { what, step: self.step, update: self.updates, kept: self.last_checkpoint.clone() }
+    }
+
+    /// The current network as f32 arrays.
+    pub fn policy(&self) -> anyhow::Result<SfPolicy> {
+        SfPolicy::from_vars(&self.online, &self.shape)
+    }
+
+    /// GPI over the policies learned so far (0..=i) on training task i.
+    fn evaluate(&self, i: usize) -> anyhow::Result<f64> {
+        let policy = self.policy()?;
+        let w12 = match &self.dqn_task {
+            Some(w) => w.clone(),
+            None => self.tasks[i].clone(),
+        };
+        let tasks = &self.tasks;
+        let d = self.shape.features;
+        let choose = |psi: &[f32]| gpi_argmax(psi, ACTIONS, d, &tasks[i], 0..=i).1;
+        Ok(mean_return(
+            &policy,
+            &self.cfg.reacher,
+            &w12,
+            self.cfg.eval_episodes,
+            self.cfg.seed,
+            self.cfg.epsilon_test,
+            choose,
+        ))
+    }
+
+    /// Writes a checkpoint now.
+    pub fn checkpoint(&mut self, started: Instant) -> anyhow::Result<PathBuf> {
+        let meta = Meta {
+            kind: self.kind.into(),
+            shape: self.shape.clone(),
+            config: self.cfg.clone(),
+            tasks: self.tasks.clone(),
+            dqn_task: self.dqn_task.clone(),
+            step: self.step,
+            updates: self.updates,
+            rng_word_pos: self.rng.get_word_pos().to_string(),
+            history: self.history.clone(),
+            wall_seconds: self.wall_before + started.elapsed().as_secs_f64(),
+            command: self.command.clone(),
+        };
+        let dir = checkpoint::save(&self.run, &self.online, &self.target, &meta)?;
+        self.last_checkpoint = Some(dir.clone());
+        Ok(dir)
+    }
+
+    /// Trains to the end of the run (or until `stop_at` steps), checkpointing and evaluating on
+    /// the configured periods. Returns the last checkpoint.
+    pub fn train(
+        &mut self,
+        stop_at: Option<usize>,
+        mut progress: impl FnMut(Progress),
+    ) -> anyhow::Result<PathBuf> {
+        let started = Instant::now();
+        let total = self.total_steps();
+        let end = stop_at.unwrap_or(total).min(total);
+        let mut phi = [0.0; FEATURES];
+        let mut last_eval = self.history.last().map(|h| h.eval_return);
+        while self.step < end {
+            // The task of this step; the counters below advance after it.
+            let task = self.task();
+            let a = self.act()?;
+            let (next, done) = self.env.step(a, &mut phi);
+            if phi.iter().any(|x| !x.is_finite()) || next.iter().any(|x| !x.is_finite()) {
+                return Err(self.non_finite("features").into());
+            }
+            let f = self.features(&phi);
+            self.replay.push(&self.obs, a, &f, &next);
+            self.obs =
+                if done { self.env.reset(episode_seed(self.cfg.seed, self.step as u64 + 1)) } else { next };
+            self.step += 1;
+            // Updates start once the replay holds `warmup` transitions (again after a resume).
+            if self.replay.len() >= self.cfg.warmup.max(self.cfg.batch) {
+                for _ in 0..self.cfg.updates_per_step {
+                    let l = self.update(task)?;
+                    self.loss_sum += l;
+                    self.loss_n += 1;
+                    self.loss_ema =
+                        if self.loss_ema.is_finite() { 0.99 * self.loss_ema + 0.01 * l } else { l };
+                }
+            }
+            if self.step % 1000 == 0 && !all_finite(&self.online)? {
+                return Err(self.non_finite("weights").into());
+            }
+            if self.step % self.cfg.eval_every == 0 || self.step == total {
+                let r = self.evaluate(task)?;
+                let loss = if self.loss_n > 0 { self.loss_sum / self.loss_n as f64 } else { f64::NAN };
+                self.history.push(EvalPoint { step: self.step, task, eval_return: r, loss });
+                self.loss_sum = 0.0;
+                self.loss_n = 0;
+                last_eval = Some(r);
+            }
+            if self.step % self.cfg.checkpoint_every == 0 || self.step == end {
+                self.checkpoint(started)?;
+            }
+            progress(Progress {
+                step: self.step,
+                total,
+                task,
+                loss: self.loss_ema,
+                epsilon: self.cfg.epsilon_train,
+                eval_return: last_eval,
+            });
+        }
+        match &self.last_checkpoint {
+            Some(p) => Ok(p.clone()),
+            None => self.checkpoint(started),
+        }
+    }
+}
+
+/// The seed of the episode that starts after `step` environment steps of a run.
+pub fn episode_seed(seed: u64, step: u64) -> u64 {
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ step
+}

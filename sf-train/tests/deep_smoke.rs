@@ -1,0 +1,173 @@
+//! SF-DQN in miniature: the loss falls, evaluation works, checkpoints resume, NaNs stop training
+//! with the last good checkpoint kept, configs fail with the field named. The real run is
+//! `bench/reacher_transfer.sh`; this is the CI smoke test.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use sf_train::deep::checkpoint::{read_meta, resolve};
+use sf_train::deep::config::{ConfigError, TrainConfig};
+use sf_train::deep::sfdqn::{Objective, Trainer};
+
+fn tiny() -> TrainConfig {
+    TrainConfig {
+        replay: 10_000,
+        target_sync: 100,
+        steps_per_task: 600,
+        warmup: 100,
+        hidden: vec![16, 16],
+        eval_every: 150,
+        eval_episodes: 1,
+        checkpoint_every: 300,
+        ..TrainConfig::default()
+    }
+}
+
+fn run_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sf-deep-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn the_loss_falls_and_checkpoints_hold_the_curve() {
+    let dir = run_dir("loss");
+    let mut t = Trainer::new(tiny(), Objective::train_targets(), &dir, "test".into()).unwrap();
+    let ckpt = t.train(None, |_| {}).unwrap();
+    let meta = read_meta(&ckpt).unwrap();
+    assert_eq!(meta.step, 2400);
+    assert_eq!(meta.history.len(), 16);
+    assert!(meta.history.iter().all(|h| h.eval_return.is_finite()));
+    let task0: Vec<f64> = meta.history.iter().filter(|h| h.task == 0).map(|h| h.loss).collect();
+    assert!(task0.last().unwrap() < task0.first().unwrap(), "task-0 loss did not fall: {task0:?}");
+    assert!(ckpt.join("online.safetensors").exists() && ckpt.join("target.safetensors").exists());
+    assert_eq!(resolve(&dir).unwrap(), ckpt);
+}
+
+#[test]
+fn training_is_repeatable_for_a_seed() {
+    let cfg = TrainConfig { steps_per_task: 300, ..tiny() };
+    let run = |name: &str| {
+        let mut t =
+            Trainer::new(cfg.clone(), Objective::train_targets(), &run_dir(name), "test".into()).unwrap();
+        t.train(Some(400), |_| {}).unwrap();
+        t.history.clone()
+    };
+    assert_eq!(run("rep-a"), run("rep-b"));
+}
+
+#[test]
+fn resume_continues_from_the_last_checkpoint() {
+    let dir = run_dir("resume");
+    let mut t = Trainer::new(tiny(), Objective::train_targets(), &dir, "test".into()).unwrap();
+    t.train(Some(900), |_| {}).unwrap();
+    drop(t);
+    let mut r = Trainer::resume(&dir, "test --resume".into()).unwrap();
+    assert_eq!(r.step, 900);
+    let ckpt = r.train(None, |_| {}).unwrap();
+    let meta = read_meta(&ckpt).unwrap();
+    assert_eq!(meta.step, 2400);
+    let steps: Vec<usize> = meta.history.iter().map(|h| h.step).collect();
+    assert_eq!(steps, (1..=16).map(|i| i * 150).collect::<Vec<_>>());
+}
+
+#[test]
+fn a_nan_loss_stops_training_naming_the_step_and_keeps_the_checkpoint() {
+    let dir = run_dir("nan");
+    let mut t = Trainer::new(tiny(), Objective::train_targets(), &dir, "test".into()).unwrap();
+    t.poison_at_update = Some(400);
+    let err = t.train(None, |_| {}).unwrap_err().to_string();
+    assert!(err.contains("non-finite loss at environment step"), "{err}");
+    assert!(err.contains("update 400"), "{err}");
+    // The checkpoint at step 300 is intact and is what `latest` names.
+    let kept = resolve(&dir).unwrap();
+    assert_eq!(read_meta(&kept).unwrap().step, 300);
+    assert!(err.contains(&kept.display().to_string()), "{err}");
+}
+
+#[test]
+fn dqn_baseline_trains_on_one_task() {
+    let dir = run_dir("dqn");
+    let mut w = vec![0.0; 12];
+    w[5] = 1.0;
+    let mut t =
+        Trainer::new(TrainConfig { steps_per_task: 400, ..tiny() }, Objective::Dqn(w), &dir, "test".into())
+            .unwrap();
+    let meta = read_meta(&t.train(None, |_| {}).unwrap()).unwrap();
+    assert_eq!((meta.kind.as_str(), meta.shape.policies, meta.shape.features), ("dqn", 1, 1));
+}
+
+#[test]
+fn eval_reports_gpi_sources_and_random_as_json() {
+    let dir = run_dir("eval");
+    let mut t = Trainer::new(
+        TrainConfig { steps_per_task: 200, ..tiny() },
+        Objective::train_targets(),
+        &dir,
+        "test".into(),
+    )
+    .unwrap();
+    t.train(None, |_| {}).unwrap();
+    let bin = env!("CARGO_BIN_EXE_sf-train");
+    let out = Command::new(bin)
+        .args(["reacher", "eval", "--checkpoint", dir.to_str().unwrap(), "--episodes", "2", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let tasks = v["tasks"].as_array().unwrap();
+    assert_eq!(tasks.len(), 8, "the 8 test targets by default");
+    for t in tasks {
+        assert_eq!(t["w"].as_array().unwrap().len(), 12);
+        assert!(t["gpi_return"].as_f64().unwrap().is_finite());
+        assert_eq!(t["source_returns"].as_array().unwrap().len(), 4);
+        assert!(t["random_return"].as_f64().unwrap().is_finite());
+    }
+    // Explicit tasks, and a bad one.
+    let w = "0,0,0,0,0,0,0,0,1,0,0,0";
+    let out = Command::new(bin)
+        .args([
+            "reacher",
+            "eval",
+            "--checkpoint",
+            dir.to_str().unwrap(),
+            "--episodes",
+            "1",
+            "--w",
+            w,
+            "--w",
+            w,
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["tasks"].as_array().unwrap().len(), 2);
+    let bad = Command::new(bin)
+        .args(["reacher", "eval", "--checkpoint", dir.to_str().unwrap(), "--w", "1,2,3"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--w has 3 values"));
+}
+
+#[test]
+fn config_errors_name_the_field() {
+    let good =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/reacher.toml")).unwrap();
+    assert!(TrainConfig::from_toml(&good).is_ok());
+    let cases = [
+        (good.replace("gamma = 0.9", "gamma = 1.5"), "gamma = 1.5 is outside [0, 1)"),
+        (good.replace("batch = 32", "batch = 0"), "batch must be at least 1"),
+        (good.replace("lr = 1e-3", "lr = \"fast\""), "lr"),
+        (good.replace("seed = 0", "seed = 0\nlearning_rate = 3"), "unknown field `learning_rate`"),
+        (good.replace("layout = \"shared\"", "layout = \"tree\""), "layout"),
+        (good.clone() + "\n[reacher]\ndamping = -1.0\n", "reacher"),
+    ];
+    for (text, want) in cases {
+        let err = TrainConfig::from_toml(&text).unwrap_err().to_string();
+        assert!(err.contains(want), "{err:?} should mention {want:?}");
+    }
+    let missing = TrainConfig::from_file(std::path::Path::new("/nonexistent.toml")).unwrap_err();
+    assert!(matches!(missing, ConfigError::Io { .. }) && missing.to_string().contains("/nonexistent.toml"));
+}
