@@ -5,10 +5,8 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use sf_train::deep::checkpoint::{read_meta, resolve};
 use sf_train::deep::config::TrainConfig;
 use sf_train::deep::eval::evaluate;
-use sf_train::deep::policy::SfPolicy;
 use sf_train::deep::sfdqn::{one_hot, Objective, Trainer};
 use sf_train::reacher::config::{FEATURES, TEST_TARGETS};
 
@@ -121,35 +119,52 @@ pub fn eval(
     episodes: usize,
     seed: u64,
     json: bool,
+    learn_steps: Option<usize>,
 ) -> anyhow::Result<ExitCode> {
+    use sf_train::deep::eval::{learn_w, mean_return};
+    use sf_train::deep::policy::gpi_argmax;
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
-    let dir = resolve(checkpoint)?;
-    let meta = read_meta(&dir)?;
+    let (policy, meta) = sf_train::deep::results::load_policy(checkpoint)?;
     anyhow::ensure!(
         meta.kind == "sfdqn",
         "{} is a {} checkpoint; eval needs SF-DQN",
-        dir.display(),
+        checkpoint.display(),
         meta.kind
     );
-    let vars = candle_nn::VarMap::new();
-    let _net = sf_train::deep::net::SfNet::new(&vars, meta.shape.clone())?;
-    let mut vars = vars;
-    vars.load(dir.join("online.safetensors"))?;
-    let policy = SfPolicy::from_vars(&vars, &meta.shape)?;
     let tasks: Vec<Vec<f64>> = if ws.is_empty() {
         TEST_TARGETS.iter().map(|&k| one_hot(k)).collect()
     } else {
         ws.iter().map(|s| parse_w(s)).collect::<anyhow::Result<_>>()?
     };
-    let report = evaluate(
-        &policy,
-        &meta.tasks,
-        &meta.config.reacher,
-        &tasks,
-        episodes,
-        seed,
-        meta.config.epsilon_test,
-    );
+    let eps = meta.config.epsilon_test;
+    let report = evaluate(&policy, &meta.tasks, &meta.config.reacher, &tasks, episodes, seed, eps);
+    if let Some(steps) = learn_steps {
+        let (a, d, p) = (meta.shape.actions, meta.shape.features, meta.tasks.len());
+        let mut out = Vec::new();
+        for t in &report.tasks {
+            let w_hat = learn_w(&meta.config.reacher, &t.w, steps, seed)?;
+            let choose = |psi: &[f32]| gpi_argmax(psi, a, d, &w_hat, 0..p).1;
+            let learned = mean_return(&policy, &meta.config.reacher, &t.w, episodes, seed, eps, choose);
+            out.push(serde_json::json!({
+                "w": t.w, "w_hat": w_hat, "gpi_return_given_w": t.gpi_return,
+                "gpi_return_learned_w": learned, "source_returns": t.source_returns,
+                "random_return": t.random_return,
+            }));
+        }
+        let doc =
+            serde_json::json!({ "learn_steps": steps, "episodes": episodes, "seed": seed, "tasks": out });
+        if json {
+            println!("{doc}");
+        } else {
+            for t in &out {
+                println!(
+                    "given w: {:>7.2}   learned ŵ ({steps} steps): {:>7.2}",
+                    t["gpi_return_given_w"], t["gpi_return_learned_w"]
+                );
+            }
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
     if json {
         println!("{}", serde_json::to_string(&report)?);
     } else {

@@ -46,6 +46,13 @@ pub enum ReacherCmd {
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
+        /// Regress each task's w from rewards seen in `--learn-steps` random steps, act by GPI on
+        /// the regressed ŵ, and report its return under the given w.
+        #[arg(long)]
+        learn_w: bool,
+        /// Interaction budget for `--learn-w`.
+        #[arg(long, default_value_t = 200)]
+        learn_steps: usize,
     },
     /// Collect the transfer experiment (bench/reacher_transfer.sh) into results/ and plots.
     Results {
@@ -124,8 +131,8 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
         ReacherCmd::Train { config, out, resume, seed, quiet } => {
             return super::deep::train(&config, &out, resume, seed, quiet)
         }
-        ReacherCmd::Eval { checkpoint, w, episodes, seed, json } => {
-            return super::deep::eval(&checkpoint, &w, episodes, seed, json)
+        ReacherCmd::Eval { checkpoint, w, episodes, seed, json, learn_w, learn_steps } => {
+            return super::deep::eval(&checkpoint, &w, episodes, seed, json, learn_w.then_some(learn_steps))
         }
         ReacherCmd::Results { runs, seeds, episodes, out } => {
             return super::deep::results(&runs, &seeds, episodes, &out)

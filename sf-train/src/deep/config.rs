@@ -156,7 +156,7 @@ impl TrainConfig {
                 return Err(format!("{name} = {e} is outside [0, 1]"));
             }
         }
-        if self.hidden.is_empty() || self.hidden.iter().any(|&h| h == 0) {
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
             return Err("hidden must list at least one positive width".into());
         }
         if self.batch > self.replay {

@@ -117,3 +117,22 @@ pub fn evaluate(
         .collect();
     EvalReport { episodes, seed, epsilon, tasks }
 }
+
+/// `--learn-w`: regresses ŵ from `steps` transitions of the random policy, observing φ and the
+/// scalar reward `φᵀw` only (the seed's `L^w`), from episodes seeded by `seed`.
+pub fn learn_w(cfg: &ReacherConfig, w: &[f64], steps: usize, seed: u64) -> anyhow::Result<Vec<f64>> {
+    let mut env = Reacher::new(cfg.clone()).map_err(anyhow::Error::msg)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1EA2);
+    env.reset(seed);
+    let mut phi = [0.0; FEATURES];
+    let (mut phis, mut rewards) = (Vec::with_capacity(steps), Vec::with_capacity(steps));
+    for t in 0..steps {
+        let (_, done) = env.step(rng.random_range(0..ACTIONS), &mut phi);
+        phis.push(phi.to_vec());
+        rewards.push(phi.iter().zip(w).map(|(p, w)| p * w).sum());
+        if done {
+            env.reset(seed.wrapping_add(t as u64 + 1));
+        }
+    }
+    Ok(crate::tabular::regress::fit_w(&phis, &rewards)?)
+}

@@ -179,7 +179,7 @@ pub fn sfql(
         let i = tables.len() - 1;
         let mut run = TaskRun { total_reward: 0.0, episodes: 0 };
         let mut s = env.reset(rng.next_u64());
-        let mut t_ep = 0;
+        let mut clock = EpisodeClock { t: 0, cap: max_episode_steps };
         for _ in 0..steps_per_task {
             let (c, a) = if rng.random::<f64>() < epsilon {
                 (i, rng.random_range(0..na))
@@ -195,18 +195,39 @@ pub fn sfql(
                 let next_c = (!done).then(|| (s2, tables[c].greedy(s2, wc)));
                 tables[c].td_update(s, a, &phi, g, next_c);
             }
-            t_ep += 1;
-            if done || t_ep >= max_episode_steps {
-                run.episodes += usize::from(done);
-                s = env.reset(rng.next_u64());
-                t_ep = 0;
-            } else {
-                s = s2;
-            }
+            s = clock.advance(env, rng, &mut run, s2, done);
         }
         runs.push(run);
     }
     (tables, runs)
+}
+
+/// Episode bookkeeping shared by [`sfql`] and [`q_learning`]: an episode ends in a terminal
+/// state or after `cap` steps, and the next one starts from a fresh reset.
+struct EpisodeClock {
+    t: usize,
+    cap: usize,
+}
+
+impl EpisodeClock {
+    /// The state to act from after a step that reached `next`.
+    fn advance(
+        &mut self,
+        env: &mut dyn TabularEnv,
+        rng: &mut dyn rand::RngCore,
+        run: &mut TaskRun,
+        next: usize,
+        done: bool,
+    ) -> usize {
+        self.t += 1;
+        if done || self.t >= self.cap {
+            run.episodes += usize::from(done);
+            self.t = 0;
+            env.reset(rng.next_u64())
+        } else {
+            next
+        }
+    }
 }
 
 /// `(policy, action) = argmax_{j, b} ψ̂_j(s, b)ᵀ w`, ties to the lowest action then policy.
@@ -241,7 +262,7 @@ pub fn q_learning(
         let mut visits = vec![0u32; ns * na];
         let mut run = TaskRun { total_reward: 0.0, episodes: 0 };
         let mut s = env.reset(rng.next_u64());
-        let mut t_ep = 0;
+        let mut clock = EpisodeClock { t: 0, cap: max_episode_steps };
         let best =
             |q: &[f64], s: usize| (0..na).fold(0, |b, a| if q[s * na + a] > q[s * na + b] { a } else { b });
         for _ in 0..steps_per_task {
@@ -253,14 +274,7 @@ pub fn q_learning(
             visits[i] += 1;
             let target = r + if done { 0.0 } else { g * q[s2 * na + best(&q, s2)] };
             q[i] += step_size(visits[i]) * (target - q[i]);
-            t_ep += 1;
-            if done || t_ep >= max_episode_steps {
-                run.episodes += usize::from(done);
-                s = env.reset(rng.next_u64());
-                t_ep = 0;
-            } else {
-                s = s2;
-            }
+            s = clock.advance(env, rng, &mut run, s2, done);
         }
         runs.push(run);
     }
