@@ -1,23 +1,30 @@
 #!/usr/bin/env bash
-# The real SF-DQN transfer experiment (issue 5): SF-DQN on the 4 training targets and the DQN
-# baseline on each of the 8 test targets, for each seed, two jobs at a time; then the
-# evaluation and results/reacher-transfer.json. Usage: bench/reacher_transfer.sh [SEEDS...]
+# The SF-DQN transfer experiment (issue 5): SF-DQN on the 4 training targets and the DQN
+# baseline on each of the 8 test targets, for each seed, two jobs at a time (2 cores); then the
+# evaluation into results/reacher-transfer.json and the plots.
+# Usage: bench/reacher_transfer.sh [SEED...]        (default seeds: 0 1 2)
+# A job whose run directory already exists is resumed from its newest checkpoint.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-seeds=("${@:-0 1 2}")
-read -r -a seeds <<< "${seeds[*]}"
+seeds=("$@")
+[ ${#seeds[@]} -gt 0 ] || seeds=(0 1 2)
 cargo build --release -p sf-train
 bin=target/release/sf-train
 mkdir -p runs logs
-jobs=()
-for s in "${seeds[@]}"; do
-    jobs+=("$bin reacher train --config configs/reacher.toml --seed $s --out runs/sfdqn-s$s --quiet")
-    for k in 4 5 6 7 8 9 10 11; do
-        jobs+=("$bin reacher dqn --task $k --config configs/reacher.toml --seed $s --out runs/dqn-t$k-s$s --quiet")
+{
+    for s in "${seeds[@]}"; do
+        echo "train --seed $s --out runs/sfdqn-s$s"
+        for k in 4 5 6 7 8 9 10 11; do
+            echo "dqn --task $k --seed $s --out runs/dqn-t$k-s$s"
+        done
     done
-done
-printf '%s\n' "${jobs[@]}" | xargs -P 2 -I{} sh -c '
-    name=$(echo "{}" | sed -E "s/.*--out runs\/([^ ]+).*/\1/")
-    if [ -f "runs/$name/latest" ] && grep -q "\"step\": $(( 0 ))" /dev/null; then exit 0; fi
-    {} > "logs/$name.log" 2>&1 || echo "FAILED: {}" >> logs/failures.log'
-echo "all training jobs finished"
+} | xargs -P 2 -I{} sh -c '
+    set -- {}
+    out=$(echo "{}" | sed -E "s/.*--out ([^ ]+).*/\1/")
+    name=$(basename "$out")
+    if [ -f "$out/latest" ] && [ "$1" = train ]; then extra=--resume; else extra=; fi
+    if [ -f "$out/latest" ] && [ "$1" = dqn ]; then rm -rf "$out"; fi
+    '"$bin"' reacher {} --config configs/reacher.toml --quiet $extra > "logs/$name.log" 2>&1 \
+        || echo "FAILED: {}" >> logs/failures.log'
+seed_list=$(IFS=,; echo "${seeds[*]}")
+"$bin" reacher results --runs runs --seeds "$seed_list" --episodes 30 --out results

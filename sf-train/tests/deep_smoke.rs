@@ -143,6 +143,17 @@ fn eval_reports_gpi_sources_and_random_as_json() {
         .unwrap();
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["tasks"].as_array().unwrap().len(), 2);
+    // --learn-w: ŵ regressed from observed rewards, GPI on ŵ scored under the given w.
+    let out = Command::new(bin)
+        .args(["reacher", "eval", "--checkpoint", dir.to_str().unwrap(), "--episodes", "1", "--w", w])
+        .args(["--learn-w", "--learn-steps", "150", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let t = &v["tasks"][0];
+    assert_eq!(t["w_hat"].as_array().unwrap().len(), 12);
+    assert!(t["gpi_return_learned_w"].as_f64().unwrap().is_finite());
     let bad = Command::new(bin)
         .args(["reacher", "eval", "--checkpoint", dir.to_str().unwrap(), "--w", "1,2,3"])
         .output()

@@ -145,8 +145,9 @@ pub fn eval(
             let w_hat = learn_w(&meta.config.reacher, &t.w, steps, seed)?;
             let choose = |psi: &[f32]| gpi_argmax(psi, a, d, &w_hat, 0..p).1;
             let learned = mean_return(&policy, &meta.config.reacher, &t.w, episodes, seed, eps, choose);
+            let w_error = w_hat.iter().zip(&t.w).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             out.push(serde_json::json!({
-                "w": t.w, "w_hat": w_hat, "gpi_return_given_w": t.gpi_return,
+                "w": t.w, "w_hat": w_hat, "w_error_max": w_error, "gpi_return_given_w": t.gpi_return,
                 "gpi_return_learned_w": learned, "source_returns": t.source_returns,
                 "random_return": t.random_return,
             }));
@@ -157,9 +158,12 @@ pub fn eval(
             println!("{doc}");
         } else {
             for t in &out {
+                let f = |k: &str| t[k].as_f64().unwrap_or(f64::NAN);
                 println!(
-                    "given w: {:>7.2}   learned ŵ ({steps} steps): {:>7.2}",
-                    t["gpi_return_given_w"], t["gpi_return_learned_w"]
+                    "GPI return with the given w {:>7.2}, with ŵ from {steps} steps {:>7.2} (max |ŵ − w| {:.1e})",
+                    f("gpi_return_given_w"),
+                    f("gpi_return_learned_w"),
+                    f("w_error_max")
                 );
             }
         }
