@@ -66,12 +66,7 @@ pub fn render_png(r: &Rollout, path: &Path, title: &str) -> anyhow::Result<()> {
         chart.draw_series([Circle::new(elbow, 3, BLACK.mix(alpha).filled())])?;
     }
     chart.draw_series([Circle::new((0.0, 0.0), 5, BLACK.filled())])?;
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
+    crate::plot::draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     root.present()?;
     Ok(())
 }
