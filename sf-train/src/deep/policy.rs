@@ -75,11 +75,15 @@ impl SfPolicy {
         let mut out = Vec::with_capacity(self.shape.policies * self.shape.actions * self.shape.features);
         let mut y = Vec::new();
         for (j, head) in self.heads.iter().enumerate() {
-            let h = match &shared {
-                Some(h) => h.clone(),
-                None => trunk_out(j),
+            let own;
+            let h: &[f32] = match &shared {
+                Some(h) => h,
+                None => {
+                    own = trunk_out(j);
+                    &own
+                }
             };
-            head.apply(&h, false, &mut y);
+            head.apply(h, false, &mut y);
             out.extend_from_slice(&y);
         }
         out

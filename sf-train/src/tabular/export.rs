@@ -8,7 +8,7 @@ use sf_infer::{Input, Model, Scratch};
 
 use super::eval::{evaluate_sf, NotConverged};
 use super::mdp::{dot, Mdp};
-use super::transfer::{train_sources, transfer_bound};
+use super::transfer::{pointwise_max, train_sources, transfer_bound};
 
 /// Why an export failed.
 #[derive(Debug, thiserror::Error)]
@@ -95,10 +95,9 @@ pub fn export_tabular(mdp: &Mdp) -> Result<(Vec<u8>, ExportReport), ExportError>
                 }
             }
         }
+        let q_max = pointwise_max(&q_f64);
         for s in 0..mdp.states {
-            let per_action: Vec<f64> = (0..na)
-                .map(|a| q_f64.iter().map(|qj| qj[s * na + a]).fold(f64::NEG_INFINITY, f64::max))
-                .collect();
+            let per_action = &q_max[s * na..(s + 1) * na];
             let best = (0..na).fold(0, |b, a| if per_action[a] > per_action[b] { a } else { b });
             let second =
                 (0..na).filter(|&a| a != best).map(|a| per_action[a]).fold(f64::NEG_INFINITY, f64::max);

@@ -70,12 +70,13 @@ pub fn learn_report(mdp: &Mdp, algo: Algo, steps: usize, seed: u64) -> Result<Le
     for (i, w) in mdp.test_tasks.iter().enumerate() {
         let q = |psi: &[f64]| psi.chunks_exact(d).map(|p| dot(p, w)).collect::<Vec<f64>>();
         let q_hat: Vec<Vec<f64>> = learned.iter().map(|l| q(&l.psi)).collect();
+        let q_exact: Vec<Vec<f64>> = exact.iter().map(|e| q(e)).collect();
         let eps = q_hat
             .iter()
-            .zip(exact.iter().map(|e| q(e)))
-            .map(|(a, b)| a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max))
+            .zip(&q_exact)
+            .map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max))
             .fold(0.0, f64::max);
-        test_tasks.push(transfer(mdp, &sources, &q_hat, i, w, eps)?);
+        test_tasks.push(transfer(mdp, &sources, &q_exact, &q_hat, i, w, eps)?);
     }
     Ok(LearnReport {
         algo,

@@ -89,10 +89,12 @@ fn max_diff(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// Transfers to test task `w` with GPI over `q_hat` (the exact `Q_i^{π_j}`, or learned or
-/// quantized estimates within `eps` of them) and measures the result exactly.
+/// quantized estimates within `eps` of them) and measures the result exactly. `q_sources` are
+/// the exact `Q_i^{π_j}` of the sources (from [`source_values`]), which give the best source.
 pub fn transfer(
     mdp: &Mdp,
     sources: &[Source],
+    q_sources: &[Vec<f64>],
     q_hat: &[Vec<f64>],
     index: usize,
     w: &[f64],
@@ -101,7 +103,7 @@ pub fn transfer(
     let r = mdp.reward(w);
     let tie = TIE_TOL * value_scale(mdp, &r);
     let (_, q_star) = optimal(mdp, &r)?;
-    let q_best = pointwise_max(&source_values(mdp, sources, w)?);
+    let q_best = pointwise_max(q_sources);
     let policy = gpi_policy(q_hat, mdp.actions, tie);
     let q_gpi = evaluate_q(mdp, &policy, &r)?;
     let total_gap = max_diff(&q_star, &q_gpi);
@@ -141,7 +143,7 @@ pub fn gpi_exact(mdp: &Mdp) -> Result<GpiOutput, NotConverged> {
         .enumerate()
         .map(|(i, w)| {
             let q_hat = source_values(mdp, &sources, w)?;
-            transfer(mdp, &sources, &q_hat, i, w, 0.0)
+            transfer(mdp, &sources, &q_hat, &q_hat, i, w, 0.0)
         })
         .collect::<Result<_, _>>()?;
     Ok(GpiOutput { train_policies: sources.into_iter().map(|s| s.policy).collect(), test_tasks })
