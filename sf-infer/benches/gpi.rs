@@ -20,7 +20,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use sf_infer::mlp::TrunkLayout;
 use sf_infer::quantize::multiplier_value;
 use sf_infer::writer::{write_mlp, write_tabular, MlpSpec, TabularSpec};
-use sf_infer::{Input, Model, Scratch};
+use sf_infer::{FoldedTask, Input, Model, Scratch};
 use std::hint::black_box;
 
 /// Reacher size: 6 inputs (cos/sin θ1, θ2 and the two velocities), a 64-64 trunk,
@@ -113,6 +113,24 @@ fn bench_gpi(c: &mut Criterion) {
                 i = (i + 1) % obs.len();
                 black_box(model.gpi(Input::Observation(black_box(&obs[i])), &task, &mut scratch).unwrap())
             })
+        });
+        // The same decisions after folding w into the heads once (4·9 rows of 64).
+        let mut folded = FoldedTask::<{ 4 * 9 * 64 }, { 4 * 9 }>::new();
+        model.fold_task(&task, &mut folded).unwrap();
+        let folded_name = format!("{name}_folded");
+        println!("MACS {folded_name} {}", model.macs_per_decision_folded());
+        c.bench_function(&folded_name, |b| {
+            b.iter(|| {
+                i = (i + 1) % obs.len();
+                black_box(
+                    model.gpi_folded(Input::Observation(black_box(&obs[i])), &folded, &mut scratch).unwrap(),
+                )
+            })
+        });
+        // Setting a task: the O(P·A·d·h) fold, done once per task switch.
+        println!("MACS {name}_fold_task {}", 2 * 4 * 9 * 12 * 64);
+        c.bench_function(&format!("{name}_fold_task"), |b| {
+            b.iter(|| model.fold_task(black_box(&task), &mut folded).unwrap())
         });
     }
 

@@ -43,7 +43,7 @@ impl<'a> Dense<'a> {
 
     /// Iterates `(weights, bias, multiplier, shift)` per row.
     #[inline]
-    fn rows(&self) -> impl Iterator<Item = (&'a [u8], i32, i32, i8)> + 'a {
+    pub(crate) fn rows(&self) -> impl Iterator<Item = (&'a [u8], i32, i32, i8)> + 'a {
         self.weights
             .chunks_exact(self.cols.max(1))
             .zip(self.bias.chunks_exact(4))
@@ -58,7 +58,7 @@ impl<'a> Dense<'a> {
     #[inline]
     pub fn forward_relu(&self, x: &[i8], zp: ZeroPoint<'_>, zp_out: i8, y: &mut [i8]) {
         for (out, (w, b, m, s)) in y.iter_mut().zip(self.rows()) {
-            *out = requantize_i8(accumulate(w, x, zp).saturating_add(b), m, s, zp_out, zp_out);
+            *out = requantize_i8(accumulate(weights_i32(w), x, zp).saturating_add(b), m, s, zp_out, zp_out);
         }
     }
 
@@ -69,7 +69,7 @@ impl<'a> Dense<'a> {
         self.rows()
             .zip(w)
             .map(|((row, b, m, s), &wk)| {
-                let psi = requantize_i16(accumulate(row, x, zp).saturating_add(b), m, s);
+                let psi = requantize_i16(accumulate(weights_i32(row), x, zp).saturating_add(b), m, s);
                 i64::from(i32::from(psi) * i32::from(wk))
             })
             .sum()
@@ -78,24 +78,29 @@ impl<'a> Dense<'a> {
     /// Head rows as int16 ψ values, into `out`.
     pub fn psi(&self, x: &[i8], zp: ZeroPoint<'_>, out: &mut [i16]) {
         for (o, (row, b, m, s)) in out.iter_mut().zip(self.rows()) {
-            *o = requantize_i16(accumulate(row, x, zp).saturating_add(b), m, s);
+            *o = requantize_i16(accumulate(weights_i32(row), x, zp).saturating_add(b), m, s);
         }
     }
 }
 
-/// `Σ_i w_i · (x_i − zp_i)`: at most 256 terms of magnitude ≤ 128·255, so it is exact in `i32`.
+/// An int8 weight row, stored as bytes, as `i32` values.
 #[inline]
-fn accumulate(w: &[u8], x: &[i8], zp: ZeroPoint<'_>) -> i32 {
+fn weights_i32(w: &[u8]) -> impl Iterator<Item = i32> + '_ {
+    w.iter().map(|&w| i32::from(w as i8))
+}
+
+/// `Σ_i w_i · (x_i − zp_i)`. With int8 weights: at most 256 terms of magnitude ≤ 128·255, so
+/// it is exact in `i32`. With the int16 folded weights of [`crate::fold`] (|w| ≤ 32767): at
+/// most `32767·255·256 < 2^31`, still exact.
+#[inline]
+pub(crate) fn accumulate(w: impl Iterator<Item = i32>, x: &[i8], zp: ZeroPoint<'_>) -> i32 {
     match zp {
         ZeroPoint::Tensor(z) => {
             let z = i32::from(z);
-            w.iter().zip(x).map(|(&w, &x)| i32::from(w as i8) * (i32::from(x) - z)).sum()
+            w.zip(x).map(|(w, &x)| w * (i32::from(x) - z)).sum()
         }
-        ZeroPoint::PerElement(zs) => w
-            .iter()
-            .zip(x)
-            .zip(zs)
-            .map(|((&w, &x), &z)| i32::from(w as i8) * (i32::from(x) - i32::from(z as i8)))
-            .sum(),
+        ZeroPoint::PerElement(zs) => {
+            w.zip(x).zip(zs).map(|((w, &x), &z)| w * (i32::from(x) - i32::from(z as i8))).sum()
+        }
     }
 }

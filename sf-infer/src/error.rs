@@ -118,6 +118,12 @@ pub enum Error {
     OutputTooShort,
     /// The scratch buffer is narrower than the model's widest layer.
     ScratchTooSmall,
+    /// A [`crate::FoldedTask`] is smaller than [`crate::Model::folded_len`] requires.
+    FoldBufferTooSmall,
+    /// A [`crate::FoldedTask`] was used before any task was folded into it.
+    NoTask,
+    /// A [`crate::FoldedTask`] was folded for a model of a different shape or kind.
+    FoldMismatch,
 
     // ---- Host-side writing and quantization (feature `std`) ------------------------------
     /// A value to quantize is NaN or infinite.
@@ -158,6 +164,9 @@ impl fmt::Display for Error {
             Error::TaskLengthMismatch => f.write_str("task length does not match the model"),
             Error::OutputTooShort => f.write_str("output slice shorter than the number of actions"),
             Error::ScratchTooSmall => f.write_str("scratch buffer narrower than the widest layer"),
+            Error::FoldBufferTooSmall => f.write_str("folded-task buffer smaller than the model needs"),
+            Error::NoTask => f.write_str("no task has been folded yet"),
+            Error::FoldMismatch => f.write_str("folded task belongs to a model of another shape"),
             Error::NonFinite => f.write_str("value is NaN or infinite"),
             Error::Encode => f.write_str("could not encode the metadata"),
         }

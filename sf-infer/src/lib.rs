@@ -79,6 +79,7 @@ pub mod capacity;
 mod dense;
 pub mod error;
 pub mod fixed;
+pub mod fold;
 pub mod gpi;
 mod meta;
 pub mod mlp;
@@ -94,6 +95,7 @@ pub mod writer;
 
 pub use blob::{BlobView, ModelKind};
 pub use error::{Error, Result};
+pub use fold::FoldedTask;
 pub use gpi::Decision;
 pub use model::{Input, Model};
 pub use scratch::Scratch;

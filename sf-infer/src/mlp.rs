@@ -13,6 +13,7 @@ use crate::capacity::{MAX_ACTIONS, MAX_FEATURES, MAX_HIDDEN_LAYERS, MAX_INPUTS, 
 use crate::dense::{Dense, ZeroPoint};
 use crate::error::{Array, Dim, Error, Result};
 use crate::fixed::{le_i32, requantize_i8, BIAS_LIMIT, MAX_FRAC_BITS, MULTIPLIER_MIN, SHIFT_MAX, SHIFT_MIN};
+use crate::fold::{folded_q, FoldedTask};
 use crate::gpi::{Best, Decision};
 use crate::meta::{DenseMeta, MlpMeta};
 use crate::scratch::Scratch;
@@ -220,12 +221,27 @@ impl<'a> MlpModel<'a> {
 
     /// Integer multiply-accumulates per GPI decision: trunk(s), heads, and ψ·w.
     pub fn macs_per_decision(&self) -> usize {
-        let trunk_runs = match self.layout {
+        let head_rows = self.policies * self.actions * self.features;
+        self.trunk_runs() * self.trunk_size().1 + head_rows * self.head_inputs() + head_rows
+    }
+
+    /// Integer multiply-accumulates per [`MlpModel::gpi_folded`] call: trunk(s) plus one
+    /// folded row of `h` weights per (policy, action).
+    pub fn macs_per_decision_folded(&self) -> usize {
+        self.trunk_runs() * self.trunk_size().1 + self.policies * self.actions * self.head_inputs()
+    }
+
+    /// `(V, R)`: the int16 weights and the rows a [`FoldedTask`] needs for this model.
+    pub fn folded_len(&self) -> (usize, usize) {
+        let rows = self.policies * self.actions;
+        (rows * self.head_inputs(), rows)
+    }
+
+    fn trunk_runs(&self) -> usize {
+        match self.layout {
             TrunkLayout::Shared => 1,
             TrunkLayout::PerPolicy => self.policies,
-        };
-        let head_rows = self.policies * self.actions * self.features;
-        trunk_runs * self.trunk_size().1 + head_rows * self.head_inputs() + head_rows
+        }
     }
 
     /// (rows, weights) of one trunk.
@@ -400,6 +416,78 @@ impl<'a> MlpModel<'a> {
                 for policy in 0..self.policies {
                     let (x, zp) = self.trunk_forward(policy, obs, scratch)?;
                     self.offer_heads(policy, x, zp, w, &mut best)?;
+                }
+            }
+        }
+        best.get().ok_or(Error::ZeroDimension(Dim::Policies))
+    }
+
+    /// Folds `task` into `out` (see [`crate::fold`]). Length and capacity are checked before
+    /// `out` is touched, so on those errors it keeps its previous task.
+    pub(crate) fn fold<const V: usize, const R: usize>(
+        &self,
+        task: &Task,
+        out: &mut FoldedTask<V, R>,
+    ) -> Result<()> {
+        self.task_weights(task)?;
+        let (_, rows) = self.folded_len();
+        let cols = self.head_inputs();
+        FoldedTask::<V, R>::check_capacity(rows, cols)?;
+        out.fold_rows(task, rows, cols, |r| self.head_rows(r / self.actions, r % self.actions))
+    }
+
+    /// `Q_policy(obs, a)` for every action from a folded task, into `out[..A]`.
+    pub(crate) fn q_values_folded<const W: usize, const V: usize, const R: usize>(
+        &self,
+        policy: usize,
+        obs: &[i16],
+        folded: &FoldedTask<V, R>,
+        scratch: &mut Scratch<W>,
+        out: &mut [i64],
+    ) -> Result<()> {
+        if policy >= self.policies {
+            return Err(Error::PolicyOutOfRange);
+        }
+        let (rows, cols) = (self.policies * self.actions, self.head_inputs());
+        folded.row(0, rows, cols)?;
+        let out = out.get_mut(..self.actions).ok_or(Error::OutputTooShort)?;
+        let (x, zp) = self.trunk_forward(self.trunk_of(policy), obs, scratch)?;
+        for (action, q) in out.iter_mut().enumerate() {
+            let (v, c, e) = folded.row(policy * self.actions + action, rows, cols)?;
+            *q = folded_q(v, c, e, x, zp);
+        }
+        Ok(())
+    }
+
+    /// GPI over all policies for `obs` from a folded task.
+    pub(crate) fn gpi_folded<const W: usize, const V: usize, const R: usize>(
+        &self,
+        obs: &[i16],
+        folded: &FoldedTask<V, R>,
+        scratch: &mut Scratch<W>,
+    ) -> Result<Decision> {
+        let (rows, cols) = (self.policies * self.actions, self.head_inputs());
+        // Reject an empty or foreign buffer before running the trunk.
+        folded.row(0, rows, cols)?;
+        let mut best = Best::new();
+        let mut offer = |policy: usize, x: &[i8], zp: ZeroPoint<'_>| -> Result<()> {
+            for action in 0..self.actions {
+                let (v, c, e) = folded.row(policy * self.actions + action, rows, cols)?;
+                best.offer(policy as u8, action as u8, folded_q(v, c, e, x, zp));
+            }
+            Ok(())
+        };
+        match self.layout {
+            TrunkLayout::Shared => {
+                let (x, zp) = self.trunk_forward(0, obs, scratch)?;
+                for policy in 0..self.policies {
+                    offer(policy, x, zp)?;
+                }
+            }
+            TrunkLayout::PerPolicy => {
+                for policy in 0..self.policies {
+                    let (x, zp) = self.trunk_forward(policy, obs, scratch)?;
+                    offer(policy, x, zp)?;
                 }
             }
         }

@@ -2,6 +2,7 @@
 
 use crate::blob::{BlobView, ModelKind};
 use crate::error::{Error, Result};
+use crate::fold::FoldedTask;
 use crate::gpi::Decision;
 use crate::mlp::MlpModel;
 use crate::scratch::Scratch;
@@ -121,6 +122,81 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(m) => m.policies() * m.actions() * m.features(),
             Model::Mlp(m) => m.macs_per_decision(),
+        }
+    }
+
+    /// Integer multiply-accumulates per [`Model::gpi_folded`] call. For a tabular model
+    /// folding changes nothing, so this equals [`Model::macs_per_decision`].
+    pub fn macs_per_decision_folded(&self) -> usize {
+        match self {
+            Model::Tabular(_) => self.macs_per_decision(),
+            Model::Mlp(m) => m.macs_per_decision_folded(),
+        }
+    }
+
+    /// `(V, R)`: the smallest const parameters of a [`FoldedTask<V, R>`] for this model
+    /// (`(0, 0)` for a tabular model).
+    pub fn folded_len(&self) -> (usize, usize) {
+        match self {
+            Model::Tabular(_) => (0, 0),
+            Model::Mlp(m) => m.folded_len(),
+        }
+    }
+
+    /// Prepares `task` for [`Model::gpi_folded`]: `O(P·A·d·h)` once, so that each decision
+    /// costs [`Model::macs_per_decision_folded`]. See [`crate::fold`] for the arithmetic and
+    /// its error bound.
+    ///
+    /// Errors: [`Error::TaskLengthMismatch`], [`Error::FoldBufferTooSmall`]; on either, `out`
+    /// keeps the task it held before.
+    pub fn fold_task<const V: usize, const R: usize>(
+        &self,
+        task: &Task,
+        out: &mut FoldedTask<V, R>,
+    ) -> Result<()> {
+        match self {
+            Model::Tabular(m) => {
+                if task.len() != m.features() {
+                    return Err(Error::TaskLengthMismatch);
+                }
+                out.set_plain(task);
+                Ok(())
+            }
+            Model::Mlp(m) => m.fold(task, out),
+        }
+    }
+
+    /// [`Model::q_values`] from a folded task.
+    pub fn q_values_folded<const W: usize, const V: usize, const R: usize>(
+        &self,
+        policy: usize,
+        input: Input<'_>,
+        folded: &FoldedTask<V, R>,
+        scratch: &mut Scratch<W>,
+        out: &mut [i64],
+    ) -> Result<()> {
+        match (self, input) {
+            (Model::Tabular(m), Input::State(s)) => m.q_values(policy, s as usize, folded.plain()?, out),
+            (Model::Mlp(m), Input::Observation(obs)) => m.q_values_folded(policy, obs, folded, scratch, out),
+            _ => Err(Error::WrongInputKind),
+        }
+    }
+
+    /// [`Model::gpi`] from a folded task: the same decision except where two candidates' Q
+    /// values lie within the rounding bound of [`crate::fold`]; same tie-break.
+    ///
+    /// Errors as [`Model::gpi`], plus [`Error::NoTask`] for an empty `folded` and
+    /// [`Error::FoldMismatch`] for one folded for another model.
+    pub fn gpi_folded<const W: usize, const V: usize, const R: usize>(
+        &self,
+        input: Input<'_>,
+        folded: &FoldedTask<V, R>,
+        scratch: &mut Scratch<W>,
+    ) -> Result<Decision> {
+        match (self, input) {
+            (Model::Tabular(m), Input::State(s)) => m.gpi(s as usize, folded.plain()?),
+            (Model::Mlp(m), Input::Observation(obs)) => m.gpi_folded(obs, folded, scratch),
+            _ => Err(Error::WrongInputKind),
         }
     }
 

@@ -15,6 +15,9 @@ pub struct Task {
 }
 
 impl Task {
+    /// A placeholder with no weights, for buffers filled later.
+    pub(crate) const EMPTY: Task = Task { w: [0; MAX_FEATURES], len: 0 };
+
     /// A task from raw fixed-point weights.
     ///
     /// Errors: [`Error::ZeroDimension`] for an empty w, [`Error::CapacityExceeded`] for more

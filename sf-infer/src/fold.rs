@@ -1,0 +1,267 @@
+//! Task folding: combine w with the ψ heads once per task, so a decision skips ψ entirely.
+//!
+//! For an MLP head row block (policy j, action a) with int8 weights `W_k`, int32 bias `b_k`
+//! and requantization `M_k` per feature k, the unfolded Q (in Q-LSBs, `f_ψ + f_w` fractional
+//! bits) is `Q = Σ_k round(M_k·(b_k + W_k·x̃))·w_k`, with `x̃ = x − zp` the centred last
+//! activations. Dropping the per-ψ rounding gives a linear function of `x̃`:
+//!
+//! ```text
+//! Q ≈ Σ_i V_i·x̃_i + C,   V_i = Σ_k M_k·W_ki·w_k,   C = Σ_k M_k·b_k·w_k
+//! ```
+//!
+//! [`FoldedTask`] stores `v_i = round(V_i·2^E)` as int16 and `c = round(C·2^E)` as int64, with
+//! one exponent `E` per (j, a) chosen so that `max_i |v_i|` uses the int16 range. A decision is
+//! then `Q = round((Σ_i v_i·x̃_i + c)·2^-E)`: the trunk plus `P·A·h` MACs instead of
+//! `P·A·d·h` (+ `P·A·d` for ψ·w). The sum `Σ v_i·x̃_i` is exact in `i32`:
+//! `32767 · 255 · 256 < 2^31`.
+//!
+//! Folding costs `2·P·A·d·h` exact integer multiply-adds (i128 on the host, software on an M0),
+//! once per task.
+//!
+//! # Error
+//! Against the real value of the same linear function (same trunk activations), the folded Q
+//! errs by at most [`FoldedTask::error_bound`] Q-LSBs: `(255·h + 1)·2^-E + ½`, rounded up. The
+//! unfolded Q errs by at most `Σ_k |w_k|` (1 LSB per ψ, before the int16 clamp). So folded and
+//! unfolded Q differ by at most the sum of the two, and their GPI decisions agree unless two
+//! candidates are closer than twice that. Two documented saturations sit outside the bound: an
+//! `E` clamped to [`EXP_MIN`] (a head whose one activation step moves Q by more than 2^46
+//! Q-LSBs, which a quantizer never emits) and the unfolded ψ's int16 clamp.
+
+use crate::dense::{accumulate, Dense};
+use crate::error::{Error, Result};
+use crate::task::Task;
+
+/// The smallest folding exponent; below it `v` saturates (see the module doc).
+pub const EXP_MIN: i8 = -31;
+/// The largest folding exponent: rows whose `V` is tiny keep fewer than 15 bits in `v`.
+pub const EXP_MAX: i8 = 62;
+
+/// What a [`FoldedTask`] holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum State {
+    /// Nothing set yet.
+    Empty,
+    /// A tabular model's task: nothing to fold, the task is used as is.
+    Plain,
+    /// An MLP task folded into `rows` rows of `cols` int16 weights.
+    Folded { rows: u16, cols: u16 },
+}
+
+/// A task prepared for fast decisions, in a buffer sized at compile time.
+///
+/// `V` int16 folded weights and `R` rows (one per (policy, action)): an MLP needs
+/// `V ≥ P·A·h` and `R ≥ P·A` ([`crate::Model::folded_len`]); a tabular model needs none and
+/// accepts `V = R = 0`. RAM: [`FoldedTask::BYTES`], about `2·V + 9·R + 72` bytes.
+///
+/// Build one with [`FoldedTask::new`] (const, so it can be a `static`) and fill it with
+/// [`crate::Model::fold_task`].
+#[derive(Debug, Clone)]
+pub struct FoldedTask<const V: usize, const R: usize> {
+    state: State,
+    task: Task,
+    v: [i16; V],
+    bias: [i64; R],
+    exp: [i8; R],
+}
+
+impl<const V: usize, const R: usize> FoldedTask<V, R> {
+    /// An empty buffer; using it before a task is folded gives [`Error::NoTask`].
+    pub const fn new() -> Self {
+        FoldedTask { state: State::Empty, task: Task::EMPTY, v: [0; V], bias: [0; R], exp: [0; R] }
+    }
+
+    /// The RAM this buffer occupies, in bytes.
+    pub const BYTES: usize = core::mem::size_of::<Self>();
+
+    /// The task that was folded, if any.
+    pub fn task(&self) -> Option<&Task> {
+        match self.state {
+            State::Empty => None,
+            _ => Some(&self.task),
+        }
+    }
+
+    /// The folding exponent `E` of row `row = policy·A + action`, if folded.
+    pub fn exponent(&self, row: usize) -> Option<i8> {
+        match self.state {
+            State::Folded { rows, .. } if row < usize::from(rows) => self.exp.get(row).copied(),
+            _ => None,
+        }
+    }
+
+    /// The bound, in Q-LSBs, on `|folded Q − real linear Q|` for row `row`, from the module
+    /// doc: `ceil((255·h + 1)·2^-E + ½)`. `None` if `row` is not folded.
+    pub fn error_bound(&self, row: usize) -> Option<i64> {
+        let State::Folded { cols, .. } = self.state else { return None };
+        let e = i32::from(self.exponent(row)?);
+        let n = 255 * i64::from(cols) + 1;
+        // ceil(n / 2^e) + 1 covers the final ½-LSB rounding as well.
+        Some(if e <= 0 { n << (-e).min(32) } else { (n + (1i64 << e.min(62)) - 1) >> e.min(62) } + 1)
+    }
+
+    /// Marks the buffer as holding `task` for a tabular model.
+    pub(crate) fn set_plain(&mut self, task: &Task) {
+        self.task = *task;
+        self.state = State::Plain;
+    }
+
+    /// The plain task, or the reason there is none.
+    pub(crate) fn plain(&self) -> Result<&Task> {
+        match self.state {
+            State::Plain => Ok(&self.task),
+            State::Empty => Err(Error::NoTask),
+            State::Folded { .. } => Err(Error::FoldMismatch),
+        }
+    }
+
+    /// Checks that `rows × cols` fit, before anything is written.
+    pub(crate) fn check_capacity(rows: usize, cols: usize) -> Result<()> {
+        match rows.checked_mul(cols) {
+            Some(n) if rows <= R && n <= V && cols <= usize::from(u16::MAX) => Ok(()),
+            _ => Err(Error::FoldBufferTooSmall),
+        }
+    }
+
+    /// Folds every row; `heads(r)` is the d-row head block of row `r`. The caller has checked
+    /// the capacity and the task length, so this only fails if `heads` does.
+    pub(crate) fn fold_rows<'a>(
+        &mut self,
+        task: &Task,
+        rows: usize,
+        cols: usize,
+        heads: impl Fn(usize) -> Result<Dense<'a>>,
+    ) -> Result<()> {
+        Self::check_capacity(rows, cols)?;
+        self.state = State::Empty;
+        let w = task.w();
+        for r in 0..rows {
+            let head = heads(r)?;
+            let v = self.v.get_mut(r * cols..(r + 1) * cols).ok_or(Error::FoldBufferTooSmall)?;
+            let (bias, exp) = fold_row(&head, w, v);
+            *self.bias.get_mut(r).ok_or(Error::FoldBufferTooSmall)? = bias;
+            *self.exp.get_mut(r).ok_or(Error::FoldBufferTooSmall)? = exp;
+        }
+        self.task = *task;
+        // rows ≤ R and cols ≤ u16::MAX were checked; R ≤ MAX_POLICIES·MAX_ACTIONS in practice.
+        self.state = State::Folded { rows: rows.min(usize::from(u16::MAX)) as u16, cols: cols as u16 };
+        Ok(())
+    }
+
+    /// The folded row `r`: `(v, c, E)`, checked against the model's `rows × cols`.
+    pub(crate) fn row(&self, r: usize, rows: usize, cols: usize) -> Result<(&[i16], i64, i8)> {
+        match self.state {
+            State::Folded { rows: fr, cols: fc } if usize::from(fr) == rows && usize::from(fc) == cols => {
+                let v = self.v.get(r * cols..(r + 1) * cols).ok_or(Error::FoldMismatch)?;
+                let c = *self.bias.get(r).ok_or(Error::FoldMismatch)?;
+                let e = *self.exp.get(r).ok_or(Error::FoldMismatch)?;
+                Ok((v, c, e))
+            }
+            State::Empty => Err(Error::NoTask),
+            _ => Err(Error::FoldMismatch),
+        }
+    }
+}
+
+impl<const V: usize, const R: usize> Default for FoldedTask<V, R> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// `Q = round((Σ_i v_i·x̃_i + c)·2^-E)` for one folded row.
+#[inline]
+pub(crate) fn folded_q(v: &[i16], c: i64, exp: i8, x: &[i8], zp: crate::dense::ZeroPoint<'_>) -> i64 {
+    let acc = accumulate(v.iter().map(|&v| i32::from(v)), x, zp);
+    shift_round_i64(i64::from(acc).saturating_add(c), -i32::from(exp))
+}
+
+/// Folds one (policy, action) block of d head rows with `w` into `v`, returning `(c, E)`.
+fn fold_row(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> (i64, i8) {
+    let rows = || head.rows().zip(w);
+    // Align every row's multiplier to the smallest shift so the sums are exact integers:
+    // V_i = S_i · 2^(base − 31), S_i = Σ_k W_ki·m_k·w_k·2^(s_k − base).
+    let base = rows().map(|((_, _, _, s), _)| i32::from(s)).min().unwrap_or(0);
+    let column = |i: usize| -> i128 {
+        rows()
+            .map(|((weights, _, m, s), &wk)| {
+                let wi = i128::from(weights.get(i).map_or(0, |&b| b as i8));
+                // |W·m·w| ≤ 2^53 and s − base ≤ 61: each term < 2^114, 32 of them < 2^119.
+                (wi * i128::from(m) * i128::from(wk)) << (s_shift(s, base))
+            })
+            .sum()
+    };
+    let s_max = (0..v.len()).map(|i| column(i).unsigned_abs()).max().unwrap_or(0);
+    // Put the largest |S_i| just below 2^15 after scaling by 2^(base − 31 + E).
+    let bits = 128 - s_max.leading_zeros() as i32;
+    let exp = if s_max == 0 { 0 } else { (46 - bits - base).clamp(i32::from(EXP_MIN), i32::from(EXP_MAX)) };
+    let g = base - 31 + exp;
+    for (i, out) in v.iter_mut().enumerate() {
+        *out = shift_round_i128(column(i), g).clamp(-i128::from(i16::MAX), i128::from(i16::MAX)) as i16;
+    }
+    // C·2^E = Σ_k b_k·m_k·w_k·2^(s_k − 31 + E); each term |b·m·w| ≤ 2^76, shifted with saturation.
+    let c: i128 = rows()
+        .map(|((_, b, m, s), &wk)| {
+            let t = i128::from(b) * i128::from(m) * i128::from(wk);
+            shift_round_i128(t, i32::from(s) - 31 + exp)
+        })
+        .fold(0i128, i128::saturating_add);
+    (c.clamp(i128::from(i64::MIN), i128::from(i64::MAX)) as i64, exp as i8)
+}
+
+/// `s − base` as a shift amount (0..=61 for valid blobs).
+#[inline]
+fn s_shift(s: i8, base: i32) -> u32 {
+    (i32::from(s) - base).clamp(0, 61) as u32
+}
+
+/// `x · 2^g`, rounded half away from zero when `g < 0`, saturated when `g > 0`.
+fn shift_round_i128(x: i128, g: i32) -> i128 {
+    if g >= 0 {
+        let g = g.min(126) as u32;
+        if x == 0 {
+            0
+        } else if x.unsigned_abs().leading_zeros() > g {
+            x << g
+        } else if x > 0 {
+            i128::MAX
+        } else {
+            i128::MIN
+        }
+    } else {
+        let e = (-g).min(127) as u32;
+        let half = 1i128 << (e - 1);
+        let mag = x.unsigned_abs();
+        let q = (mag >> e) + u128::from(mag & ((1u128 << e) - 1) >= half as u128);
+        let q = q.min(i128::MAX as u128) as i128;
+        if x < 0 {
+            -q
+        } else {
+            q
+        }
+    }
+}
+
+/// `x · 2^g` for `i64`, as [`shift_round_i128`], saturated to `i64`.
+#[inline]
+fn shift_round_i64(x: i64, g: i32) -> i64 {
+    shift_round_i128(i128::from(x), g).clamp(i128::from(i64::MIN), i128::from(i64::MAX)) as i64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shift_rounds_half_away_from_zero_and_saturates() {
+        assert_eq!(shift_round_i128(5, -1), 3);
+        assert_eq!(shift_round_i128(-5, -1), -3);
+        assert_eq!(shift_round_i128(7, -2), 2);
+        assert_eq!(shift_round_i128(-6, -2), -2);
+        assert_eq!(shift_round_i128(3, 4), 48);
+        assert_eq!(shift_round_i128(1, 200), 1 << 126);
+        assert_eq!(shift_round_i128(3, 126), i128::MAX);
+        assert_eq!(shift_round_i128(-3, 126), i128::MIN);
+        assert_eq!(shift_round_i64(i64::MAX, 1), i64::MAX);
+        assert_eq!(shift_round_i128(i128::MIN, -1), -(1i128 << 126));
+    }
+}
