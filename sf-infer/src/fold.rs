@@ -36,6 +36,14 @@ pub const EXP_MIN: i8 = -31;
 /// The largest folding exponent: rows whose `V` is tiny keep fewer than 15 bits in `v`.
 pub const EXP_MAX: i8 = 62;
 
+/// The exact size in bytes of a `FoldedTask<V, R>`, for RAM budgets computed from a blob's
+/// [`crate::Model::folded_len`] before any buffer exists: the int16 weights, one int64 bias and
+/// one exponent per row, the [`Task`] and a small state word, rounded up to the 8-byte alignment.
+pub const fn folded_task_bytes(v: usize, r: usize) -> usize {
+    let raw = 2 * v + 9 * r + core::mem::size_of::<Task>() + core::mem::size_of::<State>();
+    raw.div_ceil(8) * 8
+}
+
 /// What a [`FoldedTask`] holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum State {
@@ -250,6 +258,14 @@ fn shift_round_i64(x: i64, g: i32) -> i64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn folded_task_bytes_is_exact() {
+        assert_eq!(folded_task_bytes(0, 0), FoldedTask::<0, 0>::BYTES);
+        assert_eq!(folded_task_bytes(2304, 36), FoldedTask::<2304, 36>::BYTES);
+        assert_eq!(folded_task_bytes(7, 3), FoldedTask::<7, 3>::BYTES);
+        assert_eq!(folded_task_bytes(4096, 144), FoldedTask::<4096, 144>::BYTES);
+    }
 
     #[test]
     fn shift_rounds_half_away_from_zero_and_saturates() {

@@ -7,6 +7,8 @@
 pub mod deep;
 pub mod demo;
 pub mod env;
+pub mod inspect;
 pub mod plot;
+pub mod quant;
 pub mod reacher;
 pub mod tabular;

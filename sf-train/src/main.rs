@@ -2,6 +2,7 @@
 
 mod commands;
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -23,6 +24,51 @@ enum Command {
     /// The two-joint reacher on rapier2d: rollouts and renders.
     #[command(subcommand)]
     Reacher(commands::reacher::ReacherCmd),
+    /// Quantize an SF-DQN checkpoint to an int8 sf-infer blob (post-training quantization).
+    Export {
+        /// A checkpoint directory, or a run directory (its latest checkpoint).
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// The blob to write.
+        #[arg(long, default_value = "models/reacher.sfb")]
+        out: PathBuf,
+        /// Calibration states, from rollouts on the training tasks.
+        #[arg(long, default_value_t = 4096)]
+        calib: usize,
+        /// Seed of the calibration and report rollouts.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Fractional bits of w in the blob (|w| must stay below 2^(15−f)).
+        #[arg(long, default_value_t = 12)]
+        w_frac_bits: u8,
+        /// Print the quantization report (held-out states, test tasks).
+        #[arg(long)]
+        report: bool,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+        /// Held-out states for the report.
+        #[arg(long, default_value_t = 2048)]
+        held_out: usize,
+        /// Greedy episodes per test task for the report's returns.
+        #[arg(long, default_value_t = 16)]
+        episodes: usize,
+        /// Also write golden vectors (decisions of sf-infer on fixed inputs) to this file.
+        #[arg(long)]
+        golden: Option<PathBuf>,
+        /// Observations in the golden vectors.
+        #[arg(long, default_value_t = 32)]
+        golden_obs: usize,
+    },
+    /// Show what blobs hold and cost; exits non-zero if any is invalid.
+    Inspect {
+        /// Blob files.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -30,6 +76,34 @@ fn main() -> ExitCode {
         Command::Demo => commands::demo(),
         Command::Tabular(t) => commands::tabular::run(t),
         Command::Reacher(r) => commands::reacher::run(r),
+        Command::Export {
+            checkpoint,
+            out,
+            calib,
+            seed,
+            w_frac_bits,
+            report,
+            json,
+            held_out,
+            episodes,
+            golden,
+            golden_obs,
+        } => commands::export::export(
+            &checkpoint,
+            &out,
+            &commands::export::ExportArgs {
+                calib,
+                seed,
+                w_frac_bits,
+                report,
+                json,
+                held_out,
+                episodes,
+                golden,
+                golden_obs,
+            },
+        ),
+        Command::Inspect { files, json } => commands::export::inspect(&files, json),
     };
     match result {
         Ok(code) => code,

@@ -1,6 +1,7 @@
 //! One module per command group; each returns the process exit code.
 
 pub mod deep;
+pub mod export;
 pub mod reacher;
 pub mod tabular;
 

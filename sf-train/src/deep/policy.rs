@@ -18,7 +18,8 @@ pub struct DenseF32 {
 }
 
 impl DenseF32 {
-    fn apply(&self, x: &[f32], relu: bool, out: &mut Vec<f32>) {
+    /// `out = W x + b`, with a ReLU if `relu`.
+    pub fn apply(&self, x: &[f32], relu: bool, out: &mut Vec<f32>) {
         out.clear();
         for (row, &b) in self.w.chunks_exact(self.cols).zip(&self.b) {
             let y = row.iter().zip(x).map(|(w, x)| w * x).sum::<f32>() + b;

@@ -1,0 +1,137 @@
+//! `sf-train inspect`: what a blob holds, whether it is valid, and what it costs on a device.
+
+use std::path::Path;
+
+use serde::Serialize;
+use serde_json::{json, Value};
+use sf_infer::blob::{BlobView, CRC32, CRC_LEN, HEADER_LEN};
+use sf_infer::fold::folded_task_bytes;
+use sf_infer::{Model, Task};
+
+/// The report on one file.
+#[derive(Debug, Clone, Serialize)]
+pub struct FileReport {
+    /// The path given.
+    pub path: String,
+    /// Whether `Model::from_bytes` accepts it.
+    pub valid: bool,
+    /// Why not, when invalid.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// Everything else that could be read (header, CRC, dims, quantization, memory, MACs).
+    #[serde(flatten)]
+    pub details: serde_json::Map<String, Value>,
+}
+
+/// Inspects one file; never panics, whatever the bytes.
+pub fn inspect_file(path: &Path) -> FileReport {
+    let mut r = FileReport {
+        path: path.display().to_string(),
+        valid: false,
+        error: None,
+        details: Default::default(),
+    };
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) => {
+            r.error = Some(format!("cannot read: {e}"));
+            return r;
+        }
+    };
+    inspect_bytes(&bytes, &mut r);
+    r
+}
+
+fn inspect_bytes(bytes: &[u8], r: &mut FileReport) {
+    let d = &mut r.details;
+    d.insert("flash_bytes".into(), json!(bytes.len()));
+    if bytes.len() >= HEADER_LEN {
+        d.insert(
+            "header".into(),
+            json!({
+                "magic": String::from_utf8_lossy(&bytes[..4]),
+                "version": u16::from_le_bytes([bytes[4], bytes[5]]),
+                "kind_byte": bytes[6],
+                "reserved": bytes[7],
+                "declared_len": u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]),
+            }),
+        );
+    }
+    if bytes.len() >= HEADER_LEN + CRC_LEN {
+        let n = bytes.len() - CRC_LEN;
+        let stored = u32::from_le_bytes([bytes[n], bytes[n + 1], bytes[n + 2], bytes[n + 3]]);
+        let computed = CRC32.checksum(&bytes[..n]);
+        d.insert(
+            "crc".into(),
+            json!({ "stored": format!("{stored:08x}"), "computed": format!("{computed:08x}"), "ok": stored == computed }),
+        );
+    }
+    let model = match BlobView::new_checked(bytes).and_then(|v| Model::from_view(&v)) {
+        Ok(m) => m,
+        Err(e) => {
+            r.error = Some(e.to_string());
+            return;
+        }
+    };
+    r.valid = true;
+    d.insert("kind".into(), json!(format!("{:?}", model.kind()).to_lowercase()));
+    let mut dims = json!({
+        "policies": model.policies(), "actions": model.actions(), "features": model.features(),
+    });
+    let mut quant = json!({
+        "psi_frac_bits": model.psi_frac_bits(), "w_frac_bits": model.w_frac_bits(),
+        "q_frac_bits": model.q_frac_bits(),
+    });
+    match &model {
+        Model::Tabular(m) => {
+            dims["states"] = json!(m.states());
+        }
+        Model::Mlp(m) => {
+            dims["inputs"] = json!(m.inputs());
+            dims["hidden"] = json!(m.hidden_widths().collect::<Vec<_>>());
+            dims["layout"] = json!(format!("{:?}", m.layout()).to_lowercase());
+            quant["obs_frac_bits"] = json!(m.obs_frac_bits());
+            quant["inputs"] = (0..m.inputs())
+                .filter_map(|i| m.input_quant(i))
+                .map(|q| {
+                    let real = sf_infer::quantize::multiplier_value(q.multiplier, q.shift);
+                    json!({ "multiplier": q.multiplier, "shift": q.shift, "zero_point": q.zero_point, "scale": real })
+                })
+                .collect();
+            let layers = m.hidden_widths().count();
+            quant["hidden_zero_points"] = (0..m.trunks())
+                .map(|t| (0..layers).filter_map(|l| m.hidden_zero_point(t, l)).collect::<Vec<_>>())
+                .collect();
+        }
+    }
+    let (v, rows) = model.folded_len();
+    let scratch = 2 * model.scratch_width();
+    let task = std::mem::size_of::<Task>();
+    let folded = folded_task_bytes(v, rows);
+    d.insert("dims".into(), dims);
+    d.insert("quant".into(), quant);
+    d.insert(
+        "ram_bytes".into(),
+        json!({
+            "scratch": scratch, "task": task, "folded_task": folded,
+            "unfolded_total": scratch + task, "folded_total": scratch + folded,
+            "note": "buffers only; the firmware's stack peak and I/O buffers come on top",
+        }),
+    );
+    d.insert(
+        "macs_per_decision".into(),
+        json!({ "unfolded": model.macs_per_decision(), "folded": model.macs_per_decision_folded() }),
+    );
+}
+
+/// Human-readable lines for one report.
+pub fn render(r: &FileReport) -> String {
+    let mut s = format!("{}: {}\n", r.path, if r.valid { "valid" } else { "INVALID" });
+    if let Some(e) = &r.error {
+        s += &format!("  error: {e}\n");
+    }
+    for (k, v) in &r.details {
+        s += &format!("  {k}: {v}\n");
+    }
+    s
+}

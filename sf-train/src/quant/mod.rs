@@ -1,0 +1,148 @@
+//! Post-training quantization of the SF network into an `sf-infer` MLP blob, its report, and
+//! the golden vectors that pin the integer results across targets.
+//!
+//! - [`calib`]: observation sets from seeded rollouts (calibration and held-out).
+//! - [`ptq`]: the int8 scheme (TFLite-style, see `docs/BLOB_FORMAT.md`) and the blob.
+//! - [`report`]: ε, action agreement, int8 vs f32 returns and the transfer bound.
+//! - [`golden`]: fixed inputs and the decisions `sf-infer` gives for them.
+
+pub mod calib;
+pub mod golden;
+pub mod ptq;
+pub mod report;
+
+use sf_infer::quantize::to_fixed_i16;
+
+use crate::reacher::config::OBS_DIM;
+
+/// The int16 observation the device receives: each value rounded to `frac_bits` fractional
+/// bits, saturating outside the int16 range (documented in `docs/PROTOCOL.md`).
+pub fn obs_fixed(obs: &[f64; OBS_DIM], frac_bits: u8) -> anyhow::Result<[i16; OBS_DIM]> {
+    let mut out = [0i16; OBS_DIM];
+    for (o, &x) in out.iter_mut().zip(obs) {
+        *o = to_fixed_i16(x, frac_bits).map_err(|e| anyhow::anyhow!("observation {x}: {e}"))?;
+    }
+    Ok(out)
+}
+
+/// A task's w as int16 with `frac_bits` fractional bits; values that do not fit are an error
+/// (a silently saturated w would be a different task).
+pub fn w_fixed(w: &[f64], frac_bits: u8) -> anyhow::Result<Vec<i16>> {
+    let limit = f64::from(i16::MAX) / f64::from(1u32 << frac_bits);
+    w.iter()
+        .enumerate()
+        .map(|(k, &x)| {
+            anyhow::ensure!(
+                x.is_finite() && x.abs() <= limit,
+                "w[{k}] = {x}: outside ±{limit:.3}, the range of the blob's Q.{frac_bits} task weights"
+            );
+            Ok(to_fixed_i16(x, frac_bits)?)
+        })
+        .collect()
+}
+
+use std::path::Path;
+
+use crate::deep::checkpoint::Meta;
+use crate::deep::policy::SfPolicy;
+use crate::deep::results::load_policy;
+use crate::deep::sfdqn::one_hot;
+use crate::reacher::config::TEST_TARGETS;
+use crate::reacher::env::Observation;
+
+/// What `sf-train export` does, as options.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExportOptions {
+    /// Calibration states.
+    pub calib: usize,
+    /// Seed of the calibration (and report) rollouts.
+    pub seed: u64,
+    /// Quantizer options.
+    pub ptq: ptq::PtqOptions,
+}
+
+impl Default for ExportOptions {
+    /// 4096 calibration states (41 episodes), seed 0.
+    fn default() -> Self {
+        ExportOptions { calib: 4096, seed: 0, ptq: ptq::PtqOptions::default() }
+    }
+}
+
+/// A checkpoint, quantized.
+pub struct Exported {
+    /// The f32 network.
+    pub policy: SfPolicy,
+    /// Its checkpoint metadata.
+    pub meta: Meta,
+    /// The quantized network and blob.
+    pub quantized: ptq::Quantized,
+}
+
+/// Loads an SF-DQN checkpoint (a checkpoint directory or a run directory) and quantizes it with
+/// activation ranges from `opts.calib` states of rollouts on its **training** tasks.
+pub fn export_checkpoint(checkpoint: &Path, opts: &ExportOptions) -> anyhow::Result<Exported> {
+    let (policy, meta) = load_policy(checkpoint)?;
+    anyhow::ensure!(
+        meta.kind == "sfdqn",
+        "{} is a {} checkpoint; export needs SF-DQN",
+        checkpoint.display(),
+        meta.kind
+    );
+    let cfg = &meta.config;
+    let states = calib::rollout_states(
+        &policy,
+        &meta.tasks,
+        &cfg.reacher,
+        &meta.tasks,
+        opts.calib,
+        cfg.epsilon_train,
+        calib::calibration_seed(opts.seed),
+    )?;
+    let quantized = ptq::quantize(&policy, &states, &opts.ptq)?;
+    Ok(Exported { policy, meta, quantized })
+}
+
+/// The 8 test tasks (one-hot on targets 4..12).
+pub fn test_tasks() -> Vec<Vec<f64>> {
+    TEST_TARGETS.iter().map(|&k| one_hot(k)).collect()
+}
+
+/// Held-out states for the report and the golden vectors: rollouts of f32 GPI on the test
+/// tasks with the test ε, from a seed stream disjoint from calibration.
+pub fn held_out_states(e: &Exported, n: usize, seed: u64) -> anyhow::Result<Vec<Observation>> {
+    let cfg = &e.meta.config;
+    calib::rollout_states(
+        &e.policy,
+        &e.meta.tasks,
+        &cfg.reacher,
+        &test_tasks(),
+        n,
+        cfg.epsilon_test,
+        calib::held_out_seed(seed),
+    )
+}
+
+/// Golden vectors for an exported blob: the 8 test tasks plus two mixed ones (a positive
+/// combination, and one with a negative weight), on `n` held-out observations.
+pub fn golden_vectors(e: &Exported, n: usize, seed: u64) -> anyhow::Result<golden::Golden> {
+    let q = &e.quantized;
+    let mut tasks = test_tasks();
+    let mut mixed = vec![0.0; crate::reacher::config::FEATURES];
+    mixed[4] = 0.5;
+    mixed[8] = 0.5;
+    tasks.push(mixed);
+    let mut signed = vec![0.0; crate::reacher::config::FEATURES];
+    signed[6] = 1.0;
+    signed[0] = -0.5;
+    tasks.push(signed);
+    let tasks = tasks.iter().map(|w| w_fixed(w, q.scheme.w_frac_bits)).collect::<anyhow::Result<_>>()?;
+    // Spread the observations over the whole held-out stream rather than one episode.
+    let states = held_out_states(e, 20 * n, seed)?;
+    let observations = states
+        .iter()
+        .step_by(20)
+        .take(n)
+        .map(|o| Ok(obs_fixed(o, q.scheme.obs_frac_bits)?.to_vec()))
+        .collect::<anyhow::Result<_>>()?;
+    golden::generate(&q.blob, tasks, observations)
+}

@@ -1,0 +1,232 @@
+//! How much quantization costs: ε (|Q_f32 − Q_int|), GPI action agreement, int8 vs f32 returns
+//! on the test tasks, and the seed's transfer bound with that ε — all on held-out states.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use sf_infer::quantize::from_fixed;
+use sf_infer::{FoldedTask, Input, Model, Scratch};
+
+use super::{obs_fixed, w_fixed};
+use crate::deep::eval::eval_seed;
+use crate::deep::policy::{gpi_argmax, SfPolicy};
+use crate::env::Env;
+use crate::reacher::config::{ReacherConfig, ACTIONS, FEATURES, OBS_DIM};
+use crate::reacher::env::{Observation, Reacher};
+use crate::tabular::transfer::transfer_bound;
+
+/// The largest reacher MLP the host-side helpers fold: 16 policies × 9 actions × 256 wide.
+pub type HostFolded = FoldedTask<{ 16 * ACTIONS * 256 }, { 16 * ACTIONS }>;
+/// Scratch wide enough for any blob this build accepts.
+pub type HostScratch = Scratch<{ sf_infer::capacity::MAX_WIDTH }>;
+
+/// `sup ‖φ(s, a)‖₂` for the reacher: every φ_k = 1 − δ_k lies in `[1 − 0.43, 1]` (the tip and
+/// the targets are within 0.22 of the base), so `‖φ‖₂ ≤ √12`.
+pub fn reacher_phi_max() -> f64 {
+    (FEATURES as f64).sqrt()
+}
+
+/// The GPI decision of the int8 model from a folded task, as the device computes it.
+pub fn int8_action(
+    model: &Model<'_>,
+    folded: &HostFolded,
+    scratch: &mut HostScratch,
+    obs: &Observation,
+) -> anyhow::Result<sf_infer::Decision> {
+    let frac =
+        model.obs_frac_bits().ok_or_else(|| anyhow::anyhow!("a tabular blob has no observation input"))?;
+    let x = obs_fixed(obs, frac)?;
+    model.gpi_folded(Input::Observation(&x), folded, scratch).map_err(|e| anyhow::anyhow!("sf-infer: {e}"))
+}
+
+/// Undiscounted return `Σ_t φ_tᵀ w` of one episode from `reset(seed)`, acting by `choose`, with
+/// probability ε replaced by a uniform action from a stream of `seed`.
+pub fn episode_return(
+    cfg: &ReacherConfig,
+    w: &[f64],
+    seed: u64,
+    epsilon: f64,
+    mut choose: impl FnMut(&Observation) -> anyhow::Result<usize>,
+) -> anyhow::Result<f64> {
+    let mut env = Reacher::new(cfg.clone()).map_err(anyhow::Error::msg)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xACE);
+    let mut obs = env.reset(seed);
+    let mut phi = [0.0; FEATURES];
+    let mut ret = 0.0;
+    loop {
+        let explore = rng.random::<f64>() < epsilon;
+        let random = rng.random_range(0..ACTIONS);
+        let a = if explore { random } else { choose(&obs)? };
+        let (next, done) = env.step(a, &mut phi);
+        ret += phi.iter().zip(w).map(|(p, w)| p * w).sum::<f64>();
+        if done {
+            return Ok(ret);
+        }
+        obs = next;
+    }
+}
+
+/// Returns of one test task.
+#[derive(Debug, Clone, Serialize)]
+pub struct TaskReturns {
+    /// The task.
+    pub w: Vec<f64>,
+    /// Mean return of f32 GPI.
+    pub f32: f64,
+    /// Mean return of int8 GPI (folded, as on the device).
+    pub int8: f64,
+}
+
+/// The seed's bound for one test task.
+#[derive(Debug, Clone, Serialize)]
+pub struct Bound {
+    /// The task.
+    pub w: Vec<f64>,
+    /// `min_j ‖w − w_j‖₂` over the source tasks.
+    pub min_distance: f64,
+    /// `2/(1−γ)·(φ_max·min_j‖w − w_j‖ + ε)`.
+    pub bound: f64,
+}
+
+/// The quantization report.
+#[derive(Debug, Clone, Serialize)]
+pub struct QuantReport {
+    /// `max |Q_f32 − Q_int|` over held-out states, policies, actions and test tasks, for the
+    /// worse of the folded and unfolded integer paths: the ε of the bound.
+    pub eps_max: f64,
+    /// Mean of the same, folded path.
+    pub eps_mean: f64,
+    /// Max, unfolded path only.
+    pub eps_max_unfolded: f64,
+    /// Max, folded path only.
+    pub eps_max_folded: f64,
+    /// Fraction of (held-out state, test task) pairs where int8 GPI (folded) picks the f32 GPI
+    /// action.
+    pub action_agreement: f64,
+    /// The same for the unfolded int8 path.
+    pub action_agreement_unfolded: f64,
+    /// Mean over the test tasks of the f32 GPI return.
+    pub return_f32: f64,
+    /// Mean over the test tasks of the int8 GPI return.
+    pub return_int8: f64,
+    /// `return_int8 / return_f32`.
+    pub return_ratio: f64,
+    /// Per test task.
+    pub returns: Vec<TaskReturns>,
+    /// The seed's bound per test task with ε = `eps_max`. ε here is only the quantization part;
+    /// the f32 network's own SF error is unknown and not included.
+    pub bounds: Vec<Bound>,
+    /// `sup ‖φ‖₂` used in the bound.
+    pub phi_max: f64,
+    /// Discount of the bound.
+    pub gamma: f64,
+    /// Held-out states.
+    pub held_out_states: usize,
+    /// Episodes per task for the returns (greedy, ε = 0).
+    pub episodes: usize,
+}
+
+/// Builds the report.
+#[allow(clippy::too_many_arguments)]
+pub fn report(
+    policy: &SfPolicy,
+    sources: &[Vec<f64>],
+    cfg: &ReacherConfig,
+    gamma: f64,
+    blob: &[u8],
+    held_out: &[Observation],
+    tasks: &[Vec<f64>],
+    episodes: usize,
+    seed: u64,
+) -> anyhow::Result<QuantReport> {
+    anyhow::ensure!(!held_out.is_empty() && !tasks.is_empty() && episodes > 0, "empty report set");
+    let model = Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("blob: {e}"))?;
+    let (a, d, p) = (policy.shape.actions, policy.shape.features, sources.len());
+    let frac = model.obs_frac_bits().ok_or_else(|| anyhow::anyhow!("not an MLP blob"))?;
+    let qf = model.q_frac_bits();
+    let mut scratch = HostScratch::new();
+    let mut folded = Box::new(HostFolded::new());
+    let (mut eps_u, mut eps_f, mut sum_f, mut n) = (0.0f64, 0.0f64, 0.0f64, 0usize);
+    let (mut agree_f, mut agree_u, mut decisions) = (0usize, 0usize, 0usize);
+    let mut q_u = vec![0i64; a];
+    let mut q_f = vec![0i64; a];
+    for w in tasks {
+        let wq = w_fixed(w, model.w_frac_bits())?;
+        let task = model.task(&wq).map_err(|e| anyhow::anyhow!("task: {e}"))?;
+        model.fold_task(&task, &mut *folded).map_err(|e| anyhow::anyhow!("fold: {e}"))?;
+        for obs in held_out {
+            let psi = policy.psi(obs);
+            let x: [i16; OBS_DIM] = obs_fixed(obs, frac)?;
+            let input = Input::Observation(&x);
+            for j in 0..p {
+                model.q_values(j, input, &task, &mut scratch, &mut q_u).map_err(anyhow::Error::msg)?;
+                model
+                    .q_values_folded(j, input, &*folded, &mut scratch, &mut q_f)
+                    .map_err(anyhow::Error::msg)?;
+                for act in 0..a {
+                    let row = &psi[(j * a + act) * d..][..d];
+                    let q32: f64 = row.iter().zip(w).map(|(p, w)| f64::from(*p) * w).sum();
+                    let eu = (from_fixed(q_u[act], qf) - q32).abs();
+                    let ef = (from_fixed(q_f[act], qf) - q32).abs();
+                    eps_u = eps_u.max(eu);
+                    eps_f = eps_f.max(ef);
+                    sum_f += ef;
+                    n += 1;
+                }
+            }
+            let best = gpi_argmax(&psi, a, d, w, 0..p).1;
+            let du = model.gpi(input, &task, &mut scratch).map_err(anyhow::Error::msg)?;
+            let df = model.gpi_folded(input, &*folded, &mut scratch).map_err(anyhow::Error::msg)?;
+            agree_u += usize::from(usize::from(du.action) == best);
+            agree_f += usize::from(usize::from(df.action) == best);
+            decisions += 1;
+        }
+    }
+    let eps_max = eps_u.max(eps_f);
+
+    let mut returns = Vec::with_capacity(tasks.len());
+    for w in tasks {
+        let wq = w_fixed(w, model.w_frac_bits())?;
+        let task = model.task(&wq).map_err(anyhow::Error::msg)?;
+        model.fold_task(&task, &mut *folded).map_err(anyhow::Error::msg)?;
+        let (mut r32, mut r8) = (0.0, 0.0);
+        for k in 0..episodes {
+            let s = eval_seed(seed, k);
+            r32 += episode_return(cfg, w, s, 0.0, |o| Ok(gpi_argmax(&policy.psi(o), a, d, w, 0..p).1))?;
+            r8 += episode_return(cfg, w, s, 0.0, |o| {
+                Ok(usize::from(int8_action(&model, &folded, &mut scratch, o)?.action))
+            })?;
+        }
+        returns.push(TaskReturns { w: w.clone(), f32: r32 / episodes as f64, int8: r8 / episodes as f64 });
+    }
+    let return_f32 = returns.iter().map(|r| r.f32).sum::<f64>() / returns.len() as f64;
+    let return_int8 = returns.iter().map(|r| r.int8).sum::<f64>() / returns.len() as f64;
+    let phi_max = reacher_phi_max();
+    let bounds = tasks
+        .iter()
+        .map(|w| {
+            let min_distance = sources
+                .iter()
+                .map(|s| s.iter().zip(w).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt())
+                .fold(f64::INFINITY, f64::min);
+            Bound { w: w.clone(), min_distance, bound: transfer_bound(gamma, phi_max, w, sources, eps_max) }
+        })
+        .collect();
+    Ok(QuantReport {
+        eps_max,
+        eps_mean: sum_f / n.max(1) as f64,
+        eps_max_unfolded: eps_u,
+        eps_max_folded: eps_f,
+        action_agreement: agree_f as f64 / decisions.max(1) as f64,
+        action_agreement_unfolded: agree_u as f64 / decisions.max(1) as f64,
+        return_f32,
+        return_int8,
+        return_ratio: return_int8 / return_f32,
+        returns,
+        bounds,
+        phi_max,
+        gamma,
+        held_out_states: held_out.len(),
+        episodes,
+    })
+}

@@ -1,0 +1,97 @@
+//! `sf-train export` and `sf-train inspect` end to end through the binary.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sf-train"))
+}
+
+fn repo(path: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
+}
+
+fn inspect_json(files: &[PathBuf]) -> (bool, serde_json::Value) {
+    let out = bin().arg("inspect").args(files).arg("--json").output().unwrap();
+    assert!(out.stderr.is_empty() || !String::from_utf8_lossy(&out.stderr).contains("panicked"));
+    (out.status.success(), serde_json::from_slice(&out.stdout).unwrap())
+}
+
+#[test]
+fn inspect_reports_every_file_and_fails_on_any_invalid_one() {
+    let dir = std::env::temp_dir().join(format!("sf-inspect-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let good = repo("models/reacher.sfb");
+    let mut bytes = std::fs::read(&good).unwrap();
+    bytes[100] ^= 0x10;
+    let corrupt = dir.join("corrupt.sfb");
+    std::fs::write(&corrupt, &bytes).unwrap();
+    let truncated = dir.join("truncated.sfb");
+    std::fs::write(&truncated, &bytes[..7]).unwrap();
+    let missing = dir.join("missing.sfb");
+
+    let (ok, v) = inspect_json(&[good.clone(), repo("models/seed-example.sfb")]);
+    assert!(ok);
+    let files = v["files"].as_array().unwrap();
+    assert_eq!(files.len(), 2);
+    assert_eq!(files[0]["valid"], true);
+    assert_eq!(files[0]["macs_per_decision"]["unfolded"], 32560);
+    assert_eq!(files[0]["macs_per_decision"]["folded"], 6784);
+    assert_eq!(files[0]["ram_bytes"]["scratch"], 128);
+    assert_eq!(files[0]["crc"]["ok"], true);
+    assert_eq!(files[1]["kind"], "tabular");
+
+    let (ok, v) = inspect_json(&[good, corrupt, truncated, missing]);
+    assert!(!ok, "inspect must exit non-zero when a file is invalid");
+    let files = v["files"].as_array().unwrap();
+    assert_eq!(files.len(), 4);
+    assert_eq!(files[0]["valid"], true);
+    assert_eq!(files[1]["valid"], false);
+    assert_eq!(files[1]["crc"]["ok"], false);
+    assert!(files[1]["error"].as_str().unwrap().contains("CRC"));
+    assert!(files[2]["error"].as_str().unwrap().contains("truncated"));
+    assert!(files[3]["error"].as_str().unwrap().contains("cannot read"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn export_json_report_has_the_documented_fields() {
+    let dir = std::env::temp_dir().join(format!("sf-export-{}", std::process::id()));
+    let out = dir.join("r.sfb");
+    let o = bin()
+        .args(["export", "--checkpoint"])
+        .arg(repo("models/reacher-ckpt"))
+        .arg("--out")
+        .arg(&out)
+        .args(["--calib", "512", "--held-out", "64", "--episodes", "1", "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for k in ["eps_max", "eps_mean", "action_agreement", "return_f32", "return_int8", "return_ratio"] {
+        assert!(v[k].as_f64().unwrap().is_finite(), "{k}");
+    }
+    let agreement = v["action_agreement"].as_f64().unwrap();
+    assert!((0.5..=1.0).contains(&agreement), "agreement {agreement}");
+    assert_eq!(v["bounds"].as_array().unwrap().len(), 8);
+    // The blob it wrote is valid.
+    assert!(sf_infer::Model::from_bytes(&std::fs::read(&out).unwrap()).is_ok());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn export_errors_name_the_problem() {
+    let o =
+        bin().args(["export", "--checkpoint", "/nonexistent/ckpt", "--out", "/tmp/x.sfb"]).output().unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("/nonexistent/ckpt"), "{err}");
+    let o = bin()
+        .args(["export", "--calib", "0", "--checkpoint"])
+        .arg(repo("models/reacher-ckpt"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--calib"));
+}

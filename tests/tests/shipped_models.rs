@@ -1,0 +1,53 @@
+//! The committed blobs and golden vectors are exactly what the documented commands rebuild.
+//!
+//! - `models/reacher.sfb`, `models/reacher.golden.json`:
+//!   `sf-train export --checkpoint models/reacher-ckpt --out models/reacher.sfb --golden models/reacher.golden.json`
+//!   (defaults: `--calib 4096 --seed 0 --w-frac-bits 12 --golden-obs 32`)
+//! - `models/seed-example.sfb`: `sf-train tabular export --mdp examples/seed.json --out models/seed-example.sfb`
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
+
+use std::path::PathBuf;
+
+use sf_train::quant::golden::{generate, Golden};
+use sf_train::quant::{export_checkpoint, golden_vectors, ExportOptions};
+
+fn repo(path: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
+}
+
+#[test]
+fn reacher_blob_and_golden_vectors_rebuild_bit_identically() {
+    let e = export_checkpoint(&repo("models/reacher-ckpt"), &ExportOptions::default()).unwrap();
+    let shipped = std::fs::read(repo("models/reacher.sfb")).unwrap();
+    assert_eq!(e.quantized.blob.len(), shipped.len(), "blob length changed");
+    assert!(e.quantized.blob == shipped, "rebuilt models/reacher.sfb differs from the committed bytes");
+    let golden = golden_vectors(&e, 32, 0).unwrap();
+    let stored: Golden =
+        serde_json::from_str(&std::fs::read_to_string(repo("models/reacher.golden.json")).unwrap()).unwrap();
+    assert_eq!(golden, stored, "rebuilt golden vectors differ from models/reacher.golden.json");
+}
+
+#[test]
+fn golden_vectors_match_sf_infer_on_this_host() {
+    // Independent of the trainer: only the committed blob, the stored inputs and sf-infer.
+    let blob = std::fs::read(repo("models/reacher.sfb")).unwrap();
+    let stored: Golden =
+        serde_json::from_str(&std::fs::read_to_string(repo("models/reacher.golden.json")).unwrap()).unwrap();
+    assert_eq!(stored.decisions.len(), stored.tasks.len() * stored.observations.len());
+    let again = generate(&blob, stored.tasks.clone(), stored.observations.clone()).unwrap();
+    assert_eq!(again, stored);
+    // The folded and unfolded paths choose the same action on most golden inputs; where they
+    // differ the q values are close (the fold bound), which the sf-infer tests check.
+    let same = stored.decisions.iter().filter(|d| d.folded.0 == d.unfolded.0).count();
+    assert!(same * 10 >= stored.decisions.len() * 9, "{same} of {}", stored.decisions.len());
+}
+
+#[test]
+fn seed_example_blob_rebuilds_bit_identically() {
+    let mdp = sf_train::tabular::mdp::Mdp::from_file(&repo("examples/seed.json")).unwrap();
+    let (blob, _) = sf_train::tabular::export::export_tabular(&mdp).unwrap();
+    assert!(
+        blob == std::fs::read(repo("models/seed-example.sfb")).unwrap(),
+        "models/seed-example.sfb differs"
+    );
+}
