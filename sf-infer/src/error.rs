@@ -125,11 +125,106 @@ pub enum Error {
     /// A [`crate::FoldedTask`] was folded for a model of a different shape or kind.
     FoldMismatch,
 
+    // ---- Serial frames (see [`crate::wire`]) ----------------------------------------------
+    /// A frame is longer than the frame buffer, or does not fit the output buffer.
+    FrameOverflow,
+    /// A frame is not valid COBS.
+    FrameEncoding,
+    /// A frame's CRC-32 does not match its contents.
+    FrameCrc,
+    /// A frame decodes to no known message: an unknown tag, a bad field, a vector over
+    /// capacity, or unused bytes.
+    FrameMalformed,
+
     // ---- Host-side writing and quantization (feature `std`) ------------------------------
     /// A value to quantize is NaN or infinite.
     NonFinite,
     /// Serializing the metadata failed.
     Encode,
+}
+
+/// The stable wire code of every variant, in [`Error::code`] order (index = code − 1).
+const CODE_NAMES: [&str; 33] = [
+    "Truncated",
+    "TrailingBytes",
+    "BadMagic",
+    "UnsupportedVersion",
+    "CrcMismatch",
+    "UnknownModelKind",
+    "ReservedNotZero",
+    "MalformedMetadata",
+    "UnusedBodyBytes",
+    "ZeroDimension",
+    "CapacityExceeded",
+    "PayloadLengthMismatch",
+    "FracBitsOutOfRange",
+    "InvalidRequantization",
+    "BiasOutOfRange",
+    "UnknownTrunkLayout",
+    "PolicyOutOfRange",
+    "ActionOutOfRange",
+    "StateOutOfRange",
+    "WrongInputKind",
+    "InputLengthMismatch",
+    "TaskLengthMismatch",
+    "OutputTooShort",
+    "ScratchTooSmall",
+    "FoldBufferTooSmall",
+    "NoTask",
+    "FoldMismatch",
+    "FrameOverflow",
+    "FrameEncoding",
+    "FrameCrc",
+    "FrameMalformed",
+    "NonFinite",
+    "Encode",
+];
+
+impl Error {
+    /// The variant's code on the serial link (`DeviceMsg::Error { code }`): stable, 1-based,
+    /// and the same for every payload of a variant. The table is in `docs/PROTOCOL.md`.
+    pub const fn code(&self) -> u8 {
+        match self {
+            Error::Truncated => 1,
+            Error::TrailingBytes => 2,
+            Error::BadMagic => 3,
+            Error::UnsupportedVersion(_) => 4,
+            Error::CrcMismatch => 5,
+            Error::UnknownModelKind(_) => 6,
+            Error::ReservedNotZero => 7,
+            Error::MalformedMetadata => 8,
+            Error::UnusedBodyBytes => 9,
+            Error::ZeroDimension(_) => 10,
+            Error::CapacityExceeded(_) => 11,
+            Error::PayloadLengthMismatch(_) => 12,
+            Error::FracBitsOutOfRange => 13,
+            Error::InvalidRequantization => 14,
+            Error::BiasOutOfRange => 15,
+            Error::UnknownTrunkLayout(_) => 16,
+            Error::PolicyOutOfRange => 17,
+            Error::ActionOutOfRange => 18,
+            Error::StateOutOfRange => 19,
+            Error::WrongInputKind => 20,
+            Error::InputLengthMismatch => 21,
+            Error::TaskLengthMismatch => 22,
+            Error::OutputTooShort => 23,
+            Error::ScratchTooSmall => 24,
+            Error::FoldBufferTooSmall => 25,
+            Error::NoTask => 26,
+            Error::FoldMismatch => 27,
+            Error::FrameOverflow => 28,
+            Error::FrameEncoding => 29,
+            Error::FrameCrc => 30,
+            Error::FrameMalformed => 31,
+            Error::NonFinite => 32,
+            Error::Encode => 33,
+        }
+    }
+
+    /// The variant name of a wire code, or `"unknown"`.
+    pub fn code_name(code: u8) -> &'static str {
+        usize::from(code).checked_sub(1).and_then(|i| CODE_NAMES.get(i)).copied().unwrap_or("unknown")
+    }
 }
 
 /// The crate's result type.
@@ -167,6 +262,10 @@ impl fmt::Display for Error {
             Error::FoldBufferTooSmall => f.write_str("folded-task buffer smaller than the model needs"),
             Error::NoTask => f.write_str("no task has been folded yet"),
             Error::FoldMismatch => f.write_str("folded task belongs to a model of another shape"),
+            Error::FrameOverflow => f.write_str("frame too long"),
+            Error::FrameEncoding => f.write_str("frame is not valid COBS"),
+            Error::FrameCrc => f.write_str("frame CRC-32 mismatch"),
+            Error::FrameMalformed => f.write_str("frame holds no known message"),
             Error::NonFinite => f.write_str("value is NaN or infinite"),
             Error::Encode => f.write_str("could not encode the metadata"),
         }

@@ -39,6 +39,8 @@
 //! - [`task`]: w in fixed point. [`gpi`]: the decision and its tie-break.
 //! - [`scratch`]: the only working memory, sized by a const generic.
 //! - [`capacity`]: the largest dims this build accepts.
+//! - [`fold`]: a task folded into the heads once, so decisions skip ψ.
+//! - [`wire`]: the serial protocol (postcard + CRC-32 + COBS) shared with the host.
 //! - [`quantize`], [`writer`] (feature `std`): host-side float → fixed conversion and blob
 //!   writing, sharing the types above so the format cannot drift.
 //!
@@ -87,6 +89,7 @@ pub mod model;
 pub mod scratch;
 pub mod tabular;
 pub mod task;
+pub mod wire;
 
 #[cfg(feature = "std")]
 pub mod quantize;
