@@ -1,26 +1,46 @@
-//! Skeleton firmware: proves that `sf-infer` links into a `no_std`, allocator-free Cortex-M
-//! binary. The UART protocol, the boards and the embedded reacher blob arrive with the HIL issue.
+//! `firmware-example`: an `sf-infer` model embedded in flash, answering GPI queries over a
+//! UART with the protocol of `docs/PROTOCOL.md`.
+//!
+//! - [`board`]: one UART (`embedded-io`), a SysTick tick counter and stack painting per board,
+//!   chosen by a `board-*` cargo feature.
+//! - [`app`]: the protocol loop, written against `embedded-io` only.
+//!
+//! The blob is chosen at build time (`SF_BLOB`, default `models/reacher.sfb`) and validated at
+//! boot; a corrupt one is reported over the link.
 #![no_std]
 #![no_main]
+#![deny(unsafe_code)]
 
-use core::panic::PanicInfo;
+mod app;
+#[allow(unsafe_code)]
+mod board;
+
+use board::Board;
 use cortex_m_rt::entry;
 
-/// Placeholder until a model is exported: an empty buffer, which `sf-infer` rejects cleanly.
-static BLOB: &[u8] = &[];
+/// The embedded model, copied into `OUT_DIR` by build.rs.
+static BLOB: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/model.sfb"));
 
-#[entry]
-fn main() -> ! {
-    let result = sf_infer::Model::from_bytes(core::hint::black_box(BLOB)).map(|m| m.actions());
-    core::hint::black_box(&result);
-    loop {
-        core::hint::spin_loop();
+/// Ticks and stack measurement from the board, for the protocol loop.
+struct Platform {
+    ticks: board::Ticks,
+    stack: fn() -> usize,
+}
+
+impl app::Platform for Platform {
+    fn measure<T>(&mut self, f: impl FnOnce() -> T) -> (T, u32) {
+        let (out, ticks) = self.ticks.measure(f);
+        (out, u32::try_from(ticks).unwrap_or(u32::MAX))
+    }
+
+    fn stack_peak_bytes(&self) -> u32 {
+        u32::try_from((self.stack)()).unwrap_or(u32::MAX)
     }
 }
 
-#[panic_handler]
-fn panic(_: &PanicInfo) -> ! {
-    loop {
-        core::hint::spin_loop();
-    }
+#[entry]
+fn main() -> ! {
+    let Board { mut uart, ticks } = Board::init();
+    let mut platform = Platform { ticks, stack: board::stack_peak_bytes };
+    app::serve(BLOB, &mut uart, &mut platform)
 }

@@ -7,6 +7,7 @@
 pub mod deep;
 pub mod demo;
 pub mod env;
+pub mod hil;
 pub mod inspect;
 pub mod plot;
 pub mod quant;

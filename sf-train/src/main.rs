@@ -60,6 +60,39 @@ enum Command {
         #[arg(long, default_value_t = 32)]
         golden_obs: usize,
     },
+    /// Hardware-in-the-loop: the reacher on the host drives the firmware in QEMU over its UART.
+    Hil {
+        /// The emulated board.
+        #[arg(long, value_enum, default_value = "mps2-an386")]
+        board: sf_train::hil::Board,
+        /// The blob to embed (and to check against on the host).
+        #[arg(long, default_value = "models/reacher.sfb")]
+        blob: PathBuf,
+        /// A firmware ELF built with that blob; by default it is built now.
+        #[arg(long)]
+        elf: Option<PathBuf>,
+        /// Golden vectors to replay on the device (folded and unfolded).
+        #[arg(long)]
+        golden: Option<PathBuf>,
+        /// Episodes per task.
+        #[arg(long, default_value_t = 1)]
+        episodes: usize,
+        /// Steps per episode (at most the episode length, 100).
+        #[arg(long, default_value_t = 100)]
+        steps: usize,
+        /// Seed of the episode starts.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// A task w (12 comma-separated values); repeat for several. Default: the 8 test tasks.
+        #[arg(long = "w")]
+        ws: Vec<String>,
+        /// Timeout per answer (ms).
+        #[arg(long, default_value_t = 5000)]
+        timeout_ms: u64,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
+    },
     /// Show what blobs hold and cost; exits non-zero if any is invalid.
     Inspect {
         /// Blob files.
@@ -104,6 +137,20 @@ fn main() -> ExitCode {
             },
         ),
         Command::Inspect { files, json } => commands::export::inspect(&files, json),
+        Command::Hil { board, blob, elf, golden, episodes, steps, seed, ws, timeout_ms, json } => {
+            commands::hil::hil(&commands::hil::HilArgs {
+                board,
+                blob,
+                elf,
+                golden,
+                episodes,
+                steps,
+                seed,
+                ws,
+                timeout_ms,
+                json,
+            })
+        }
     };
     match result {
         Ok(code) => code,

@@ -2,6 +2,7 @@
 
 pub mod deep;
 pub mod export;
+pub mod hil;
 pub mod reacher;
 pub mod tabular;
 

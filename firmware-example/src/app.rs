@@ -1,0 +1,178 @@
+//! The protocol loop: frames in, GPI decisions out (spec: `docs/PROTOCOL.md`).
+//!
+//! Written against `embedded_io` only, so a real HAL UART replaces the QEMU one without
+//! touching this file. All working memory is here, sized at build time from the embedded blob
+//! (`build.rs` writes the constants), and lives on the stack of [`serve`], which never returns.
+
+use embedded_io::{Read, Write};
+use sf_infer::wire::{decode, encode, DeviceMsg, FrameReader, HostMsg, Push, MAX_FRAME, SEQ_UNKNOWN};
+use sf_infer::{Error, FoldedTask, Input, Model, Scratch};
+
+// FOLD_V, FOLD_R, SCRATCH_W: the buffers the embedded blob needs (build.rs, from the blob).
+include!(concat!(env!("OUT_DIR"), "/model_dims.rs"));
+
+/// Counters reported by `GetStats`.
+#[derive(Default)]
+struct Counters {
+    frames_ok: u32,
+    frames_bad: u32,
+    decisions: u32,
+}
+
+/// What the device needs from its platform besides the UART.
+pub trait Platform {
+    /// Runs `f` and returns its result with the ticks it took.
+    fn measure<T>(&mut self, f: impl FnOnce() -> T) -> (T, u32);
+    /// The deepest stack use so far, in bytes.
+    fn stack_peak_bytes(&self) -> u32;
+}
+
+fn send<U: Write>(uart: &mut U, msg: &DeviceMsg) {
+    let mut buf = [0u8; MAX_FRAME];
+    // Every DeviceMsg fits MAX_FRAME (the largest, Action, is under 32 bytes), so encoding
+    // cannot fail; a UART write error has nobody to be reported to and is dropped.
+    if let Ok(frame) = encode(msg, &mut buf) {
+        let _ = uart.write_all(frame);
+        let _ = uart.flush();
+    }
+}
+
+/// Serves the protocol forever on `uart` for the model in `blob`.
+///
+/// A blob that fails validation is reported at boot as `Error { seq: 0, code }`, and every
+/// later request is answered with the same error: the device never runs a corrupt model.
+pub fn serve<U: Read + Write, P: Platform>(blob: &'static [u8], uart: &mut U, platform: &mut P) -> ! {
+    let mut reader = FrameReader::<MAX_FRAME>::new();
+    let mut counters = Counters::default();
+    let model = match Model::from_bytes(blob) {
+        Ok(m) => {
+            send(uart, &ready(&m, blob));
+            Some(m)
+        }
+        Err(e) => {
+            send(uart, &DeviceMsg::Error { seq: SEQ_UNKNOWN, code: e.code() });
+            None
+        }
+    };
+    let mut folded = FoldedTask::<FOLD_V, FOLD_R>::new();
+    let mut scratch = Scratch::<SCRATCH_W>::new();
+    let mut folded_mode = true;
+    let mut byte = [0u8; 1];
+    loop {
+        // Blocks until a byte arrives; a receive error (overrun) loses bytes, which the frame's
+        // CRC then catches.
+        if !matches!(uart.read(&mut byte), Ok(1)) {
+            continue;
+        }
+        let reply = match reader.push(byte[0]) {
+            Push::Pending => continue,
+            Push::Overflow => Err((SEQ_UNKNOWN, Error::FrameOverflow)),
+            Push::Frame(frame) => match decode::<HostMsg>(frame) {
+                Err(e) => Err((SEQ_UNKNOWN, e)),
+                Ok(msg) => match &model {
+                    None => Err((seq_of(&msg), blob_error(blob))),
+                    Some(m) => {
+                        handle(m, msg, &mut folded, &mut scratch, &mut folded_mode, &mut counters, platform)
+                    }
+                },
+            },
+        };
+        match reply {
+            Ok(msg) => {
+                counters.frames_ok = counters.frames_ok.wrapping_add(1);
+                send(uart, &msg);
+            }
+            Err((seq, e)) => {
+                counters.frames_bad = counters.frames_bad.wrapping_add(1);
+                send(uart, &DeviceMsg::Error { seq, code: e.code() });
+            }
+        }
+    }
+}
+
+fn ready(m: &Model<'_>, blob: &[u8]) -> DeviceMsg {
+    let n = blob.len();
+    let crc = match blob.get(n.saturating_sub(4)..) {
+        Some(&[a, b, c, d]) => u32::from_le_bytes([a, b, c, d]),
+        _ => 0,
+    };
+    let inputs = match m {
+        Model::Mlp(mlp) => mlp.inputs(),
+        Model::Tabular(_) => 0,
+    };
+    DeviceMsg::Ready {
+        kind: m.kind().code(),
+        policies: m.policies() as u8,
+        actions: m.actions() as u8,
+        features: m.features() as u8,
+        inputs: inputs as u8,
+        blob_crc: crc,
+    }
+}
+
+fn blob_error(blob: &'static [u8]) -> Error {
+    Model::from_bytes(blob).err().unwrap_or(Error::MalformedMetadata)
+}
+
+fn seq_of(msg: &HostMsg) -> u32 {
+    match msg {
+        HostMsg::Observe { seq, .. } => *seq,
+        _ => SEQ_UNKNOWN,
+    }
+}
+
+type Reply = Result<DeviceMsg, (u32, Error)>;
+
+fn handle<P: Platform>(
+    model: &Model<'static>,
+    msg: HostMsg,
+    folded: &mut FoldedTask<FOLD_V, FOLD_R>,
+    scratch: &mut Scratch<SCRATCH_W>,
+    folded_mode: &mut bool,
+    counters: &mut Counters,
+    platform: &mut P,
+) -> Reply {
+    match msg {
+        HostMsg::Ping => Ok(DeviceMsg::Pong),
+        HostMsg::SetMode { folded } => {
+            *folded_mode = folded;
+            Ok(DeviceMsg::Pong)
+        }
+        HostMsg::GetStats => Ok(DeviceMsg::Stats {
+            stack_peak_bytes: platform.stack_peak_bytes(),
+            frames_ok: counters.frames_ok,
+            frames_bad: counters.frames_bad,
+            decisions: counters.decisions,
+        }),
+        HostMsg::SetTask { w } => {
+            let task = model.task(&w).map_err(|e| (SEQ_UNKNOWN, e))?;
+            // On error `folded` keeps the previous task (sf-infer checks before writing).
+            let (result, ticks) = platform.measure(|| model.fold_task(&task, folded));
+            result.map_err(|e| (SEQ_UNKNOWN, e))?;
+            Ok(DeviceMsg::TaskSet { ticks })
+        }
+        HostMsg::Observe { seq, obs } => {
+            let input = match model {
+                // A tabular model takes the state index as the single observation value.
+                Model::Tabular(_) => match obs.as_slice() {
+                    [s] => Input::State(u32::from(*s as u16)),
+                    _ => return Err((seq, Error::InputLengthMismatch)),
+                },
+                Model::Mlp(_) => Input::Observation(&obs),
+            };
+            let (decision, ticks) = platform.measure(|| {
+                if *folded_mode {
+                    model.gpi_folded(input, folded, scratch)
+                } else {
+                    match folded.task() {
+                        Some(task) => model.gpi(input, task, scratch),
+                        None => Err(Error::NoTask),
+                    }
+                }
+            });
+            let d = decision.map_err(|e| (seq, e))?;
+            counters.decisions = counters.decisions.wrapping_add(1);
+            Ok(DeviceMsg::Action { seq, action: d.action, policy: d.policy, q: d.q, ticks })
+        }
+    }
+}
