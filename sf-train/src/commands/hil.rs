@@ -30,7 +30,7 @@ pub fn hil(a: &HilArgs) -> anyhow::Result<ExitCode> {
             if !a.json {
                 eprintln!("building firmware-example for {} with {} ...", a.board.name(), a.blob.display());
             }
-            build_firmware(a.board, &a.blob, &[])?
+            build_firmware(a.board, &a.blob, &[], None)?
         }
     };
     let tasks = if a.ws.is_empty() {

@@ -1,0 +1,121 @@
+//! The main end-to-end test: the rapier2d reacher on the host drives the firmware in QEMU over
+//! its UART, and every decision, the golden vectors and every return must equal `sf-infer` on
+//! the host, bit for bit. Also: fault injection mid-episode, a corrupt blob at boot, and the
+//! committed flash/RAM budgets.
+//!
+//! Needs `qemu-system-arm` (the README's test command installs it) and the thumb targets.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use sf_train::hil::link::{Incoming, Link};
+use sf_train::hil::{build_firmware, run, Board, Fault, HilOptions, HilReport};
+use sf_train::quant::golden::Golden;
+use sf_infer::wire::{DeviceMsg, HostMsg};
+
+fn repo(path: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
+}
+
+fn options(board: Board, elf: PathBuf, faults: Vec<Fault>) -> HilOptions {
+    let golden: Golden =
+        serde_json::from_str(&std::fs::read_to_string(repo("models/reacher.golden.json")).unwrap()).unwrap();
+    HilOptions {
+        board,
+        elf,
+        blob: std::fs::read(repo("models/reacher.sfb")).unwrap(),
+        reacher: Default::default(),
+        tasks: sf_train::quant::test_tasks(),
+        episodes: 1,
+        seed: 0,
+        max_steps: 100,
+        golden: Some(golden),
+        faults,
+        timeout: Duration::from_secs(20),
+    }
+}
+
+/// The committed ceiling for `board`: `firmware-example/budgets.json`.
+fn budget(board: Board) -> (u64, u64) {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(repo("firmware-example/budgets.json")).unwrap()).unwrap();
+    let b = &v[board.name()];
+    (b["flash_bytes"].as_u64().unwrap(), b["ram_bytes"].as_u64().unwrap())
+}
+
+fn check_clean_run(r: &HilReport) {
+    println!("{}", serde_json::to_string(r).unwrap());
+    assert_eq!(r.decisions, 800, "8 test tasks × 100 steps");
+    assert_eq!(r.mismatches, 0, "device decisions differ from host sf-infer");
+    assert_eq!(r.golden_checked, 640);
+    assert_eq!(r.golden_mismatches, 0, "golden vectors differ on {}", r.board.name());
+    for t in &r.tasks {
+        assert_eq!(t.r#return.to_bits(), t.host_return.to_bits(), "return differs for {:?}", t.w);
+    }
+    assert!(r.bit_exact);
+    assert_eq!(r.timeouts, 0);
+    assert!(r.ticks.median > 0 && r.ticks_unfolded.median > r.ticks.median, "folding must be cheaper");
+    let (flash, ram) = budget(r.board);
+    assert!(r.flash_bytes <= flash, "{}: flash {} B over the budget {flash} B", r.board.name(), r.flash_bytes);
+    assert!(r.ram_bytes <= ram, "{}: RAM {} B over the budget {ram} B", r.board.name(), r.ram_bytes);
+}
+
+#[test]
+fn m4f_is_bit_exact_and_survives_every_fault() {
+    let elf = build_firmware(Board::Mps2An386, &repo("models/reacher.sfb"), &[], None).unwrap();
+    let r = run(&options(Board::Mps2An386, elf, Fault::ALL.to_vec())).unwrap();
+    check_clean_run(&r);
+    assert_eq!(r.faults_injected, Fault::ALL.to_vec());
+    // Every fault but silence draws at least one Error frame, each with its own code.
+    for code in ["FrameCrc", "FrameOverflow", "FrameMalformed", "InputLengthMismatch"] {
+        assert!(r.error_codes.iter().any(|c| c.starts_with(code)), "no {code} in {:?}", r.error_codes);
+    }
+    assert!(r.errors >= Fault::ALL.len() - 1);
+}
+
+#[test]
+fn m0_is_bit_exact_within_64k_flash_and_8k_ram() {
+    let elf = build_firmware(Board::Microbit, &repo("models/reacher.sfb"), &[], None).unwrap();
+    let r = run(&options(Board::Microbit, elf, Vec::new())).unwrap();
+    check_clean_run(&r);
+    assert_eq!(r.errors, 0);
+    assert!(r.flash_bytes <= 64 * 1024, "M0 flash {} B > 64 KiB", r.flash_bytes);
+    assert!(r.ram_bytes <= 8 * 1024, "M0 RAM {} B (static + stack peak) > 8 KiB", r.ram_bytes);
+}
+
+#[test]
+fn a_corrupt_blob_is_reported_at_boot_and_on_every_request() {
+    let dir = std::env::temp_dir().join(format!("sf-corrupt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut blob = std::fs::read(repo("models/reacher.sfb")).unwrap();
+    blob[1000] ^= 0x04;
+    let path = dir.join("corrupt.sfb");
+    std::fs::write(&path, &blob).unwrap();
+    // Its own target dir, so the other tests' firmware is never the corrupt one.
+    let elf = build_firmware(Board::Mps2An386, &path, &[], Some(&dir.join("target"))).unwrap();
+    let mut link = Link::spawn(&Board::Mps2An386.qemu_args(&elf)).unwrap();
+    let crc = sf_infer::Error::CrcMismatch.code();
+    let first = link.recv(Duration::from_secs(20)).unwrap();
+    assert_eq!(first, Some(Incoming::Msg(DeviceMsg::Error { seq: 0, code: crc })));
+    link.send(&HostMsg::Ping).unwrap();
+    assert_eq!(link.recv(Duration::from_secs(20)).unwrap(), Some(Incoming::Msg(DeviceMsg::Error { seq: 0, code: crc })));
+    let obs = heapless::Vec::from_slice(&[0i16; 6]).unwrap();
+    link.send(&HostMsg::Observe { seq: 9, obs }).unwrap();
+    assert_eq!(link.recv(Duration::from_secs(20)).unwrap(), Some(Incoming::Msg(DeviceMsg::Error { seq: 9, code: crc })));
+    drop(link);
+    let _ = std::fs::remove_dir_all(Path::new(&dir));
+}
+
+#[test]
+fn m3_builds_and_runs_within_budget() {
+    let elf = build_firmware(Board::Lm3s6965evb, &repo("models/reacher.sfb"), &[], None).unwrap();
+    let mut o = options(Board::Lm3s6965evb, elf, Vec::new());
+    o.tasks.truncate(1);
+    o.max_steps = 20;
+    o.golden = None;
+    let r = run(&o).unwrap();
+    assert!(r.bit_exact && r.mismatches == 0 && r.decisions == 20);
+    let (flash, ram) = budget(r.board);
+    assert!(r.flash_bytes <= flash && r.ram_bytes <= ram, "M3: {} B flash, {} B RAM", r.flash_bytes, r.ram_bytes);
+}
