@@ -16,8 +16,18 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the main job on built-in defaults (today: the seed's example through sf-infer).
-    Demo,
+    /// The main job on built-in defaults: seed examples, export, HIL on the M4F, plots.
+    Demo {
+        /// Where the blobs, plots and pictures go.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// The emulated board for the HIL loop.
+        #[arg(long, value_enum, default_value = "mps2-an386")]
+        board: sf_train::hil::Board,
+        /// Episodes per test task (quantization report and HIL).
+        #[arg(long, default_value_t = 2)]
+        episodes: usize,
+    },
     /// Tabular SFs on a finite MDP: exact GPI transfer, SF learning, export.
     #[command(subcommand)]
     Tabular(commands::tabular::Tabular),
@@ -106,7 +116,7 @@ enum Command {
 
 fn main() -> ExitCode {
     let result = match Cli::parse().command {
-        Command::Demo => commands::demo(),
+        Command::Demo { out, board, episodes } => commands::demo(&out, board, episodes),
         Command::Tabular(t) => commands::tabular::run(t),
         Command::Reacher(r) => commands::reacher::run(r),
         Command::Export {

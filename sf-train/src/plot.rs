@@ -92,7 +92,7 @@ pub fn grouped_bars(
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..n as f64, (lo - 0.05)..(hi * 1.1))?;
+        .build_cartesian_2d(0.0..n as f64, (lo - 0.05)..(hi * 1.25))?;
     let cats = categories.to_vec();
     chart
         .configure_mesh()

@@ -9,10 +9,10 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use sf_infer::wire::{DeviceMsg, HostMsg};
 use sf_train::hil::link::{Incoming, Link};
 use sf_train::hil::{build_firmware, run, Board, Fault, HilOptions, HilReport};
 use sf_train::quant::golden::Golden;
-use sf_infer::wire::{DeviceMsg, HostMsg};
 
 fn repo(path: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
@@ -39,7 +39,8 @@ fn options(board: Board, elf: PathBuf, faults: Vec<Fault>) -> HilOptions {
 /// The committed ceiling for `board`: `firmware-example/budgets.json`.
 fn budget(board: Board) -> (u64, u64) {
     let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(repo("firmware-example/budgets.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(repo("firmware-example/budgets.json")).unwrap())
+            .unwrap();
     let b = &v[board.name()];
     (b["flash_bytes"].as_u64().unwrap(), b["ram_bytes"].as_u64().unwrap())
 }
@@ -57,7 +58,12 @@ fn check_clean_run(r: &HilReport) {
     assert_eq!(r.timeouts, 0);
     assert!(r.ticks.median > 0 && r.ticks_unfolded.median > r.ticks.median, "folding must be cheaper");
     let (flash, ram) = budget(r.board);
-    assert!(r.flash_bytes <= flash, "{}: flash {} B over the budget {flash} B", r.board.name(), r.flash_bytes);
+    assert!(
+        r.flash_bytes <= flash,
+        "{}: flash {} B over the budget {flash} B",
+        r.board.name(),
+        r.flash_bytes
+    );
     assert!(r.ram_bytes <= ram, "{}: RAM {} B over the budget {ram} B", r.board.name(), r.ram_bytes);
 }
 
@@ -99,10 +105,16 @@ fn a_corrupt_blob_is_reported_at_boot_and_on_every_request() {
     let first = link.recv(Duration::from_secs(20)).unwrap();
     assert_eq!(first, Some(Incoming::Msg(DeviceMsg::Error { seq: 0, code: crc })));
     link.send(&HostMsg::Ping).unwrap();
-    assert_eq!(link.recv(Duration::from_secs(20)).unwrap(), Some(Incoming::Msg(DeviceMsg::Error { seq: 0, code: crc })));
+    assert_eq!(
+        link.recv(Duration::from_secs(20)).unwrap(),
+        Some(Incoming::Msg(DeviceMsg::Error { seq: 0, code: crc }))
+    );
     let obs = heapless::Vec::from_slice(&[0i16; 6]).unwrap();
     link.send(&HostMsg::Observe { seq: 9, obs }).unwrap();
-    assert_eq!(link.recv(Duration::from_secs(20)).unwrap(), Some(Incoming::Msg(DeviceMsg::Error { seq: 9, code: crc })));
+    assert_eq!(
+        link.recv(Duration::from_secs(20)).unwrap(),
+        Some(Incoming::Msg(DeviceMsg::Error { seq: 9, code: crc }))
+    );
     drop(link);
     let _ = std::fs::remove_dir_all(Path::new(&dir));
 }
@@ -117,5 +129,10 @@ fn m3_builds_and_runs_within_budget() {
     let r = run(&o).unwrap();
     assert!(r.bit_exact && r.mismatches == 0 && r.decisions == 20);
     let (flash, ram) = budget(r.board);
-    assert!(r.flash_bytes <= flash && r.ram_bytes <= ram, "M3: {} B flash, {} B RAM", r.flash_bytes, r.ram_bytes);
+    assert!(
+        r.flash_bytes <= flash && r.ram_bytes <= ram,
+        "M3: {} B flash, {} B RAM",
+        r.flash_bytes,
+        r.ram_bytes
+    );
 }

@@ -20,6 +20,7 @@ use crate::quant::report::{HostFolded, HostScratch};
 use crate::quant::{obs_fixed, w_fixed};
 use crate::reacher::config::{ReacherConfig, ACTIONS, FEATURES};
 use crate::reacher::env::Reacher;
+use crate::reacher::rollout::{Constants, Rollout, StepRecord};
 use link::{Incoming, Link};
 
 /// An emulated board.
@@ -261,6 +262,9 @@ pub struct HilReport {
     pub faults_injected: Vec<Fault>,
     /// Wall time of the run (s).
     pub wall_seconds: f64,
+    /// The first device-driven episode of each task, for pictures.
+    #[serde(skip)]
+    pub trajectories: Vec<crate::reacher::rollout::Rollout>,
 }
 
 struct Session {
@@ -414,6 +418,7 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
     let mut injected = Vec::new();
     let mut tasks = Vec::new();
     let mut returns_equal = true;
+    let mut trajectories = Vec::new();
     let mut env = Reacher::new(o.reacher.clone()).map_err(anyhow::Error::msg)?;
     let mut phi = [0.0; FEATURES];
     for (ti, w) in o.tasks.iter().enumerate() {
@@ -426,6 +431,8 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
             let start = eval_seed(o.seed, ep);
             // Device-driven episode, with each decision checked against the host.
             let mut obs = env.reset(start);
+            let (initial_state, initial_tip) = (env.state(), env.tip());
+            let mut steps = Vec::new();
             let mut ret = 0.0;
             for t in 0..o.max_steps {
                 let x = obs_fixed(&obs, frac)?;
@@ -449,12 +456,21 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
                     usize::from(action) < ACTIONS,
                     "device chose action {action}, not below {ACTIONS}"
                 );
+                let torque = env.torque(usize::from(action));
                 let (next, done) = env.step(usize::from(action), &mut phi);
                 ret += phi.iter().zip(w).map(|(p, w)| p * w).sum::<f64>();
+                if ep == 0 {
+                    let (state, tip) = (env.state(), env.tip());
+                    steps.push(StepRecord { t: t + 1, state, action: usize::from(action), torque, tip, phi });
+                }
                 if done {
                     break;
                 }
                 obs = next;
+            }
+            if ep == 0 {
+                let constants = Constants::of(&o.reacher);
+                trajectories.push(Rollout { constants, initial_state, initial_tip, steps });
             }
             // The same episode driven by host sf-infer alone.
             let mut obs = env.reset(start);
@@ -530,6 +546,7 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
         error_codes: s.errors.clone(),
         faults_injected: injected,
         wall_seconds: started.elapsed().as_secs_f64(),
+        trajectories,
     })
 }
 
