@@ -184,9 +184,65 @@ pub(crate) fn folded_q(v: &[i16], c: i64, exp: i8, x: &[i8], zp: crate::dense::Z
 }
 
 /// Folds one (policy, action) block of d head rows with `w` into `v`, returning `(c, E)`.
+///
+/// The column sums `V_i = Σ_k W_ki·m_k·w_k·2^(s_k − 31)` are computed in `i64` (a product is
+/// at most `2^53`), each term aligned to the largest shift among the rows with `w_k ≠ 0` by an
+/// arithmetic right shift. That truncates by less than one unit per term, `d` units in all,
+/// which is at most ¼ LSB of `v` whenever the aligned sums keep ≥ 22 bits (`g ≤ −7` below);
+/// otherwise the exact `i128` path runs. So each `v_i` is within ¾ LSB of `V_i·2^E` (1 LSB
+/// when it saturates at ±32767), inside the bound of the module doc. The `i64` path is what
+/// keeps folding affordable on a Cortex-M0, which has no 64-bit multiply and whose `i128`
+/// multiply is a long library call.
 fn fold_row(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> (i64, i8) {
     let rows = || head.rows().zip(w);
-    // Align every row's multiplier to the smallest shift so the sums are exact integers:
+    let active = || rows().filter(|(_, &wk)| wk != 0);
+    let Some(top) = active().map(|((_, _, _, s), _)| i32::from(s)).max() else {
+        v.fill(0);
+        return (0, 0);
+    };
+    let column64 = |i: usize| -> i64 {
+        active()
+            .map(|((weights, _, m, s), &wk)| {
+                let ww = i32::from(weights.get(i).map_or(0, |&b| b as i8)) * i32::from(wk);
+                (i64::from(ww) * i64::from(m)) >> ((top - i32::from(s)).clamp(0, 63) as u32)
+            })
+            .sum()
+    };
+    let s_max = (0..v.len()).map(|i| column64(i).unsigned_abs()).max().unwrap_or(0);
+    let exp = if s_max == 0 {
+        0
+    } else {
+        let bits = 64 - s_max.leading_zeros() as i32;
+        (46 - bits - top).clamp(i32::from(EXP_MIN), i32::from(EXP_MAX))
+    };
+    let g = top - 31 + exp;
+    if s_max != 0 && g > -7 {
+        return fold_row_exact(head, w, v);
+    }
+    for (i, out) in v.iter_mut().enumerate() {
+        let x = shift_round_i128(i128::from(column64(i)), g);
+        *out = x.clamp(-i128::from(i16::MAX), i128::from(i16::MAX)) as i16;
+    }
+    (fold_bias(head, w, exp), exp as i8)
+}
+
+/// `c = round(C·2^E)`, `C = Σ_k b_k·m_k·w_k·2^(s_k − 31)`: d terms of up to `2^76` each, in
+/// `i128` with saturation.
+fn fold_bias(head: &Dense<'_>, w: &[i16], exp: i32) -> i64 {
+    let c: i128 = head
+        .rows()
+        .zip(w)
+        .map(|((_, b, m, s), &wk)| {
+            let t = i128::from(b) * i128::from(m) * i128::from(wk);
+            shift_round_i128(t, i32::from(s) - 31 + exp)
+        })
+        .fold(0i128, i128::saturating_add);
+    c.clamp(i128::from(i64::MIN), i128::from(i64::MAX)) as i64
+}
+
+/// The exact fold, every sum in `i128` aligned to the smallest shift.
+fn fold_row_exact(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> (i64, i8) {
+    let rows = || head.rows().zip(w);
     // V_i = S_i · 2^(base − 31), S_i = Σ_k W_ki·m_k·w_k·2^(s_k − base).
     let base = rows().map(|((_, _, _, s), _)| i32::from(s)).min().unwrap_or(0);
     let column = |i: usize| -> i128 {
@@ -206,14 +262,7 @@ fn fold_row(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> (i64, i8) {
     for (i, out) in v.iter_mut().enumerate() {
         *out = shift_round_i128(column(i), g).clamp(-i128::from(i16::MAX), i128::from(i16::MAX)) as i16;
     }
-    // C·2^E = Σ_k b_k·m_k·w_k·2^(s_k − 31 + E); each term |b·m·w| ≤ 2^76, shifted with saturation.
-    let c: i128 = rows()
-        .map(|((_, b, m, s), &wk)| {
-            let t = i128::from(b) * i128::from(m) * i128::from(wk);
-            shift_round_i128(t, i32::from(s) - 31 + exp)
-        })
-        .fold(0i128, i128::saturating_add);
-    (c.clamp(i128::from(i64::MIN), i128::from(i64::MAX)) as i64, exp as i8)
+    (fold_bias(head, w, exp), exp as i8)
 }
 
 /// `s − base` as a shift amount (0..=61 for valid blobs).
@@ -257,7 +306,48 @@ fn shift_round_i64(x: i64, g: i32) -> i64 {
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::*;
+
+    /// The `i64` fast path agrees with the exact `i128` fold to 1 LSB of `v`, with the same
+    /// exponent and bias, on blocks with narrow and wide shift ranges.
+    #[test]
+    fn fast_fold_matches_exact_fold() {
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let (d, h) = (12, 64);
+        let (mut fast_runs, mut max_diff) = (0, 0);
+        for case in 0..400 {
+            let spread = if case % 4 == 0 { 40 } else { 6 };
+            let weights: std::vec::Vec<u8> = (0..d * h).map(|_| next() as u8).collect();
+            let bias: std::vec::Vec<u8> =
+                (0..d).flat_map(|_| ((next() % 20001) as i32 - 10000).to_le_bytes()).collect();
+            let mult: std::vec::Vec<u8> =
+                (0..d).flat_map(|_| ((1i32 << 30) + (next() % (1 << 30)) as i32).to_le_bytes()).collect();
+            let shift: std::vec::Vec<u8> =
+                (0..d).map(|_| (-12 + (next() % spread) as i32) as i8 as u8).collect();
+            let w: std::vec::Vec<i16> = (0..d)
+                .map(|k| if (case + k) % 3 == 0 { 0 } else { next() as i16 >> (next() % 12) })
+                .collect();
+            let head = Dense { weights: &weights, bias: &bias, multiplier: &mult, shift: &shift, cols: h };
+            let (mut a, mut b) = ([0i16; 64], [0i16; 64]);
+            let fast = fold_row(&head, &w, &mut a);
+            let exact = fold_row_exact(&head, &w, &mut b);
+            assert_eq!(fast, exact, "case {case}: (c, E)");
+            for (p, q) in a.iter().zip(&b) {
+                max_diff = max_diff.max((i32::from(*p) - i32::from(*q)).abs());
+            }
+            let top = shift.iter().zip(&w).filter(|(_, &wk)| wk != 0).map(|(&s, _)| s as i8).max();
+            fast_runs += usize::from(top.is_some());
+        }
+        assert!(max_diff <= 1, "v differs by {max_diff} LSB");
+        assert!(fast_runs > 300);
+    }
 
     #[test]
     fn folded_task_bytes_is_exact() {
