@@ -5,7 +5,18 @@
 //! and writes `model_dims.rs`: the folded-task and scratch sizes that blob needs, computed by
 //! `sf-infer` itself, so the firmware's RAM is fixed at build time. A blob that does not
 //! validate still builds (with minimal buffers): the firmware reports it at boot.
-use std::{env, fs, path::PathBuf, process};
+//!
+//! With the `f32-baseline` feature it also reads the f32 checkpoint the blob was quantized
+//! from (`SF_F32_CKPT`, default `../models/reacher-ckpt/online.safetensors`), checks that it is
+//! the blob's network, and writes `f32_net.rs`: its weights as `static` f32 arrays (flash) for
+//! `src/baseline.rs`.
+use std::{
+    env,
+    fmt::Write as _,
+    fs,
+    path::{Path, PathBuf},
+    process,
+};
 
 /// (board directory, cargo feature, targets whose code that board's core executes).
 const BOARDS: &[(&str, &str, &[&str])] = &[
@@ -65,13 +76,20 @@ fn main() {
     if let Err(e) = fs::copy(&src, out.join("memory.x")) {
         fail(&format!("board {board}: {}: {e}", src.display()));
     }
-    embed_blob(&out);
+    let blob = embed_blob(&out);
+    if env::var_os("CARGO_FEATURE_F32_BASELINE").is_some() {
+        if target != "thumbv7em-none-eabihf" {
+            println!("cargo:warning=f32-baseline on {target}: the f32 arithmetic is done in software");
+        }
+        f32_net(&out, &blob);
+    }
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rerun-if-changed=boards");
     println!("cargo:rerun-if-env-changed=SF_BOARD");
 }
 
-fn embed_blob(out: &std::path::Path) {
+/// Copies the blob into `out` and writes `model_dims.rs`; returns the blob.
+fn embed_blob(out: &Path) -> Vec<u8> {
     let path =
         env::var("SF_BLOB").map(PathBuf::from).unwrap_or_else(|_| PathBuf::from("../models/reacher.sfb"));
     println!("cargo:rerun-if-env-changed=SF_BLOB");
@@ -100,5 +118,299 @@ fn embed_blob(out: &std::path::Path) {
     );
     if let Err(e) = fs::write(out.join("model_dims.rs"), dims) {
         fail(&format!("writing model_dims.rs: {e}"));
+    }
+    bytes
+}
+
+/// One f32 tensor of a safetensors file.
+struct Tensor {
+    shape: Vec<usize>,
+    data: Vec<f32>,
+}
+
+/// Reads the f32 checkpoint, checks it against `blob` and writes `f32_net.rs` into `out`.
+fn f32_net(out: &Path, blob: &[u8]) {
+    let path = env::var("SF_F32_CKPT")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| PathBuf::from("../models/reacher-ckpt/online.safetensors"));
+    println!("cargo:rerun-if-env-changed=SF_F32_CKPT");
+    println!("cargo:rerun-if-changed={}", path.display());
+    let ckpt = |msg: String| -> ! { fail(&format!("SF_F32_CKPT {}: {msg}", path.display())) };
+    let bytes = fs::read(&path).unwrap_or_else(|e| ckpt(e.to_string()));
+    let get = |name: &str| -> Option<Tensor> { safetensor(&bytes, name).unwrap_or_else(|e| ckpt(e)) };
+    let mlp = match sf_infer::Model::from_bytes(blob) {
+        Ok(sf_infer::Model::Mlp(m)) => m,
+        Ok(_) => fail("f32-baseline needs an MLP blob"),
+        Err(e) => fail(&format!("f32-baseline needs a valid blob ({e})")),
+    };
+    if mlp.layout() != sf_infer::mlp::TrunkLayout::Shared || get("trunk1.0.weight").is_some() {
+        fail("f32-baseline supports a shared trunk only");
+    }
+    let widths: Vec<usize> = mlp.hidden_widths().collect();
+    let rows = mlp.actions() * mlp.features();
+    let mut src = String::new();
+    let mut trunk = Vec::new();
+    let mut heads = Vec::new();
+    // (name, inputs, outputs) of every layer, in order: trunk0.0, trunk0.1, ..., head0, head1, ...
+    let mut layers = Vec::new();
+    let mut cols = mlp.inputs();
+    for (l, &w) in widths.iter().enumerate() {
+        layers.push((format!("trunk0.{l}"), cols, w));
+        cols = w;
+    }
+    if get(&format!("trunk0.{}.weight", widths.len())).is_some() {
+        ckpt(format!("has more hidden layers than the blob's {}", widths.len()));
+    }
+    for j in 0..mlp.policies() {
+        layers.push((format!("head{j}"), cols, rows));
+    }
+    if get(&format!("head{}.weight", mlp.policies())).is_some() {
+        ckpt(format!("has more heads than the blob's {} policies", mlp.policies()));
+    }
+    for (name, inputs, outputs) in &layers {
+        let tensor = |part: &str, shape: &[usize]| -> Tensor {
+            let t =
+                get(&format!("{name}.{part}")).unwrap_or_else(|| ckpt(format!("no tensor {name}.{part}")));
+            if t.shape != shape {
+                ckpt(format!("{name}.{part} has shape {:?}, the blob needs {shape:?}", t.shape));
+            }
+            t
+        };
+        let w = tensor("weight", &[*outputs, *inputs]);
+        let b = tensor("bias", &[*outputs]);
+        let ident = name.to_uppercase().replace('.', "_");
+        for (suffix, t) in [("W", &w), ("B", &b)] {
+            if let Some(x) = t.data.iter().find(|x| !x.is_finite()) {
+                ckpt(format!("{name} holds {x}"));
+            }
+            let values: Vec<String> = t.data.iter().map(|x| format!("{x:?}")).collect();
+            let _ =
+                writeln!(src, "static {ident}_{suffix}: [f32; {}] = [{}];", t.data.len(), values.join(", "));
+        }
+        let layer = format!("Layer {{ w: &{ident}_W, b: &{ident}_B, inputs: {inputs} }}");
+        if name.starts_with("trunk") {
+            trunk.push(layer);
+        } else {
+            heads.push(layer);
+        }
+    }
+    let width = widths.iter().copied().fold(mlp.inputs(), usize::max);
+    let head = format!(
+        "// Generated by build.rs from {}: the f32 network of the blob, for src/baseline.rs.\n\
+         /// Observation length.\npub const INPUTS: usize = {};\n\
+         /// Actions A.\npub const ACTIONS: usize = {};\n\
+         /// Features d.\npub const FEATURES: usize = {};\n\
+         /// The widest activation vector (inputs or a hidden layer).\npub const WIDTH: usize = {width};\n\
+         /// The shared trunk, input side first (ReLU after each layer).\n\
+         pub static TRUNK: [Layer; {}] = [{}];\n\
+         /// One head per policy: `A·d` rows, ψ of action a and feature k in row `a·d + k`.\n\
+         pub static HEADS: [Layer; {}] = [{}];\n",
+        path.display(),
+        mlp.inputs(),
+        mlp.actions(),
+        mlp.features(),
+        trunk.len(),
+        trunk.join(", "),
+        heads.len(),
+        heads.join(", "),
+    );
+    if let Err(e) = fs::write(out.join("f32_net.rs"), head + &src) {
+        fail(&format!("writing f32_net.rs: {e}"));
+    }
+}
+
+/// Tensor `name` of a safetensors file (`u64` LE header length, JSON header, little-endian
+/// data), which must be F32; `None` if the file has no such tensor.
+fn safetensor(file: &[u8], name: &str) -> Result<Option<Tensor>, String> {
+    let len = file.get(..8).map(|b| u64::from_le_bytes(b.try_into().unwrap_or_default()));
+    let start = len.and_then(|n| usize::try_from(n).ok()).and_then(|n| n.checked_add(8));
+    let header = start.and_then(|end| file.get(8..end)).ok_or("truncated header")?;
+    let data = file.get(start.unwrap_or(0)..).unwrap_or_default();
+    let header = std::str::from_utf8(header).map_err(|_| "header is not UTF-8")?;
+    let mut parser = Json { s: header.as_bytes(), i: 0 };
+    let json = parser.value()?;
+    let Some(entry) = json.get(name) else { return Ok(None) };
+    if entry.get("dtype").and_then(JsonValue::str) != Some("F32") {
+        return Err(format!("{name} is not F32"));
+    }
+    let numbers = |key: &str| -> Result<Vec<usize>, String> {
+        match entry.get(key) {
+            Some(JsonValue::Arr(v)) => v
+                .iter()
+                .map(|x| match x {
+                    JsonValue::Num(n) if *n >= 0.0 && n.fract() == 0.0 => Ok(*n as usize),
+                    _ => Err(format!("{name}.{key} is not a list of sizes")),
+                })
+                .collect(),
+            _ => Err(format!("{name} has no {key}")),
+        }
+    };
+    let shape = numbers("shape")?;
+    let &[a, b] = numbers("data_offsets")?.as_slice() else {
+        return Err(format!("{name}.data_offsets is not [begin, end]"));
+    };
+    let raw = data.get(a..b).filter(|_| a <= b).ok_or(format!("{name} lies outside the file"))?;
+    if raw.len() != 4 * shape.iter().product::<usize>() {
+        return Err(format!("{name}: {} bytes for shape {shape:?}", raw.len()));
+    }
+    let data = raw.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    Ok(Some(Tensor { shape, data }))
+}
+
+/// A JSON value, as much as a safetensors header needs.
+enum JsonValue {
+    Obj(Vec<(String, JsonValue)>),
+    Arr(Vec<JsonValue>),
+    Str(String),
+    Num(f64),
+    /// `true`, `false` or `null`.
+    Lit,
+}
+
+impl JsonValue {
+    fn get(&self, key: &str) -> Option<&JsonValue> {
+        match self {
+            JsonValue::Obj(v) => v.iter().find(|(k, _)| k == key).map(|(_, x)| x),
+            _ => None,
+        }
+    }
+
+    fn str(&self) -> Option<&str> {
+        match self {
+            JsonValue::Str(s) => Some(s),
+            _ => None,
+        }
+    }
+}
+
+/// A strict recursive-descent JSON parser over `s` from position `i`.
+struct Json<'a> {
+    s: &'a [u8],
+    i: usize,
+}
+
+impl Json<'_> {
+    fn ws(&mut self) {
+        while self.s.get(self.i).is_some_and(u8::is_ascii_whitespace) {
+            self.i += 1;
+        }
+    }
+
+    fn eat(&mut self, c: u8) -> bool {
+        self.ws();
+        let hit = self.s.get(self.i) == Some(&c);
+        self.i += usize::from(hit);
+        hit
+    }
+
+    fn err<T>(&self, what: &str) -> Result<T, String> {
+        Err(format!("header JSON: {what} at byte {}", self.i))
+    }
+
+    fn value(&mut self) -> Result<JsonValue, String> {
+        self.ws();
+        match self.s.get(self.i) {
+            Some(b'{') => {
+                self.i += 1;
+                let mut v = Vec::new();
+                if self.eat(b'}') {
+                    return Ok(JsonValue::Obj(v));
+                }
+                loop {
+                    self.ws();
+                    let key = self.string()?;
+                    if !self.eat(b':') {
+                        return self.err("expected ':'");
+                    }
+                    v.push((key, self.value()?));
+                    if self.eat(b'}') {
+                        return Ok(JsonValue::Obj(v));
+                    }
+                    if !self.eat(b',') {
+                        return self.err("expected ',' or '}'");
+                    }
+                }
+            }
+            Some(b'[') => {
+                self.i += 1;
+                let mut v = Vec::new();
+                if self.eat(b']') {
+                    return Ok(JsonValue::Arr(v));
+                }
+                loop {
+                    v.push(self.value()?);
+                    if self.eat(b']') {
+                        return Ok(JsonValue::Arr(v));
+                    }
+                    if !self.eat(b',') {
+                        return self.err("expected ',' or ']'");
+                    }
+                }
+            }
+            Some(b'"') => self.string().map(JsonValue::Str),
+            Some(b't' | b'f' | b'n') => {
+                for lit in ["true", "false", "null"] {
+                    if self.s[self.i..].starts_with(lit.as_bytes()) {
+                        self.i += lit.len();
+                        return Ok(JsonValue::Lit);
+                    }
+                }
+                self.err("unknown literal")
+            }
+            _ => {
+                let start = self.i;
+                while self.s.get(self.i).is_some_and(|c| b"+-.eE0123456789".contains(c)) {
+                    self.i += 1;
+                }
+                let text = std::str::from_utf8(&self.s[start..self.i]).unwrap_or_default();
+                match text.parse() {
+                    Ok(n) => Ok(JsonValue::Num(n)),
+                    Err(_) => self.err("expected a value"),
+                }
+            }
+        }
+    }
+
+    fn string(&mut self) -> Result<String, String> {
+        if self.s.get(self.i) != Some(&b'"') {
+            return self.err("expected a string");
+        }
+        self.i += 1;
+        let mut out = Vec::new();
+        loop {
+            match self.s.get(self.i).copied() {
+                None => return self.err("unterminated string"),
+                Some(b'"') => break,
+                Some(b'\\') => {
+                    let esc = self.s.get(self.i + 1).copied();
+                    self.i += 2;
+                    let c = match esc {
+                        Some(b'u') => {
+                            let hex =
+                                self.s.get(self.i..self.i + 4).and_then(|h| std::str::from_utf8(h).ok());
+                            let code = hex.and_then(|h| u32::from_str_radix(h, 16).ok());
+                            self.i += 4;
+                            match code.and_then(char::from_u32) {
+                                Some(c) => c,
+                                None => return self.err("bad \\u escape"),
+                            }
+                        }
+                        Some(b'n') => '\n',
+                        Some(b't') => '\t',
+                        Some(b'r') => '\r',
+                        Some(b'b') => '\u{8}',
+                        Some(b'f') => '\u{c}',
+                        Some(c @ (b'"' | b'\\' | b'/')) => char::from(c),
+                        _ => return self.err("bad escape"),
+                    };
+                    out.extend_from_slice(c.encode_utf8(&mut [0; 4]).as_bytes());
+                    continue;
+                }
+                Some(c) => out.push(c),
+            }
+            self.i += 1;
+        }
+        self.i += 1;
+        String::from_utf8(out).or_else(|_| self.err("string is not UTF-8"))
     }
 }

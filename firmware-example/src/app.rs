@@ -8,6 +8,9 @@ use embedded_io::{Read, Write};
 use sf_infer::wire::{decode, encode, DeviceMsg, FrameReader, HostMsg, Push, MAX_FRAME, SEQ_UNKNOWN};
 use sf_infer::{Error, FoldedTask, Input, Model, Scratch};
 
+#[cfg(feature = "f32-baseline")]
+use crate::baseline;
+
 // FOLD_V, FOLD_R, SCRATCH_W: the buffers the embedded blob needs (build.rs, from the blob).
 include!(concat!(env!("OUT_DIR"), "/model_dims.rs"));
 
@@ -160,6 +163,13 @@ fn handle<P: Platform>(
                 },
                 Model::Mlp(_) => Input::Observation(&obs),
             };
+            // Feature `f32-baseline`: every decision, in either mode, is the f32 network's.
+            #[cfg(feature = "f32-baseline")]
+            let (decision, ticks) = {
+                let _ = (scratch, folded_mode);
+                platform.measure(|| baseline::gpi(model, input, folded.task()))
+            };
+            #[cfg(not(feature = "f32-baseline"))]
             let (decision, ticks) = platform.measure(|| {
                 if *folded_mode {
                     model.gpi_folded(input, folded, scratch)

@@ -4,6 +4,8 @@
 //! - [`board`]: one UART (`embedded-io`), a SysTick tick counter and stack painting per board,
 //!   chosen by a `board-*` cargo feature.
 //! - [`app`]: the protocol loop, written against `embedded-io` only.
+//! - `baseline` (feature `f32-baseline`): a plain f32 implementation of the same network, the
+//!   baseline of `bench/mcu.sh`.
 //!
 //! The blob is chosen at build time (`SF_BLOB`, default `models/reacher.sfb`) and validated at
 //! boot; a corrupt one is reported over the link.
@@ -12,6 +14,8 @@
 #![deny(unsafe_code)]
 
 mod app;
+#[cfg(feature = "f32-baseline")]
+mod baseline;
 #[allow(unsafe_code)]
 mod board;
 

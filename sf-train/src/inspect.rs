@@ -38,11 +38,19 @@ pub fn inspect_file(path: &Path) -> FileReport {
             return r;
         }
     };
-    inspect_bytes(&bytes, &mut r);
+    fill(&bytes, &mut r);
     r
 }
 
-fn inspect_bytes(bytes: &[u8], r: &mut FileReport) {
+/// Inspects bytes already in memory; `label` stands in for the path.
+pub fn inspect_bytes(label: &str, bytes: &[u8]) -> FileReport {
+    let mut r =
+        FileReport { path: label.to_string(), valid: false, error: None, details: Default::default() };
+    fill(bytes, &mut r);
+    r
+}
+
+fn fill(bytes: &[u8], r: &mut FileReport) {
     let d = &mut r.details;
     d.insert("flash_bytes".into(), json!(bytes.len()));
     if bytes.len() >= HEADER_LEN {

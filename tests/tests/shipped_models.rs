@@ -51,3 +51,42 @@ fn seed_example_blob_rebuilds_bit_identically() {
         "models/seed-example.sfb differs"
     );
 }
+
+/// Every single-bit flip and every truncation of each shipped blob is rejected, both by
+/// `Model::from_bytes` and by `sf-train inspect` (its library entry point, which the CLI calls).
+#[test]
+fn every_bit_flip_and_truncation_of_the_shipped_blobs_is_rejected() {
+    for name in ["models/reacher.sfb", "models/seed-example.sfb"] {
+        let blob = std::fs::read(repo(name)).unwrap();
+        assert!(sf_infer::Model::from_bytes(&blob).is_ok());
+        let n = blob.len();
+        let accepted: usize = std::thread::scope(|s| {
+            let workers: Vec<_> = (0..2)
+                .map(|part| {
+                    let blob = &blob;
+                    s.spawn(move || {
+                        let mut b = blob.clone();
+                        let mut accepted = 0;
+                        for i in (part..n).step_by(2) {
+                            for bit in 0..8 {
+                                b[i] ^= 1 << bit;
+                                accepted += usize::from(sf_infer::Model::from_bytes(&b).is_ok());
+                                accepted += usize::from(sf_train::inspect::inspect_bytes("flip", &b).valid);
+                                b[i] ^= 1 << bit;
+                            }
+                        }
+                        accepted
+                    })
+                })
+                .collect();
+            workers.into_iter().map(|w| w.join().unwrap()).sum()
+        });
+        assert_eq!(accepted, 0, "{name}: {accepted} corrupted copies accepted");
+        for len in 0..n {
+            assert!(sf_infer::Model::from_bytes(&blob[..len]).is_err(), "{name} truncated to {len}");
+            let r = sf_train::inspect::inspect_bytes("cut", &blob[..len]);
+            assert!(!r.valid && r.error.is_some(), "{name} truncated to {len}");
+        }
+        println!("{name}: {} bit flips and {n} truncations, all rejected", 8 * n);
+    }
+}

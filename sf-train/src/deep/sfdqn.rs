@@ -113,6 +113,8 @@ pub struct Trainer {
     loss_ema: f64,
     /// Test hook: poison the loss at this update, to exercise the NaN path.
     pub poison_at_update: Option<usize>,
+    /// Test hook: make φ NaN at this environment step, to exercise the features check.
+    pub poison_features_at_step: Option<usize>,
 }
 
 impl Trainer {
@@ -174,6 +176,7 @@ impl Trainer {
             loss_n: 0,
             loss_ema: f64::NAN,
             poison_at_update: None,
+            poison_features_at_step: None,
         })
     }
 
@@ -338,6 +341,9 @@ impl Trainer {
             let task = self.task();
             let a = self.act()?;
             let (next, done) = self.env.step(a, &mut phi);
+            if self.poison_features_at_step == Some(self.step) {
+                phi[0] = f64::NAN;
+            }
             if phi.iter().any(|x| !x.is_finite()) || next.iter().any(|x| !x.is_finite()) {
                 return Err(self.non_finite("features").into());
             }
