@@ -49,6 +49,12 @@ step "firmware-example: clippy and build for each board (the HIL tests above ran
     cargo clippy --release --target thumbv6m-none-eabi --no-default-features --features board-microbit -- -D warnings
 )
 
+step "no-panic proof: a probe calling sf-infer's whole public API must link without a panic handler"
+./scripts/no-panic.sh
+
+step "fuzz smoke run: 60 s per target (the recorded 10-minute runs are in bench/results/fuzz.md)"
+./scripts/fuzz.sh 60
+
 echo
 # One closing line for the whole suite, summed over every cargo test binary.
 awk '/^test result:/ { p += $4; f += $6 } END { printf "tests: %d passed, %d failed\n", p, f }' "$test_log"

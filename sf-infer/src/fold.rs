@@ -10,7 +10,8 @@
 //! ```
 //!
 //! [`FoldedTask`] stores `v_i = round(V_i·2^E)` as int16 and `c = round(C·2^E)` as int64, with
-//! one exponent `E` per (j, a) chosen so that `max_i |v_i|` uses the int16 range. A decision is
+//! one exponent `E` per (j, a) chosen so that `max_i |v_i|` uses the int16 range (or lower, if
+//! `c` would not fit an `i64` otherwise). A decision is
 //! then `Q = round((Σ_i v_i·x̃_i + c)·2^-E)`: the trunk plus `P·A·h` MACs instead of
 //! `P·A·d·h` (+ `P·A·d` for ψ·w). The sum `Σ v_i·x̃_i` is exact in `i32`:
 //! `32767 · 255 · 256 < 2^31`.
@@ -213,8 +214,9 @@ fn fold_row(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> (i64, i8) {
         0
     } else {
         let bits = 64 - s_max.leading_zeros() as i32;
-        (46 - bits - top).clamp(i32::from(EXP_MIN), i32::from(EXP_MAX))
+        46 - bits - top
     };
+    let exp = exp.min(bias_exp_cap(head, w)).clamp(i32::from(EXP_MIN), i32::from(EXP_MAX));
     let g = top - 31 + exp;
     if s_max != 0 && g > -7 {
         return fold_row_exact(head, w, v);
@@ -226,8 +228,30 @@ fn fold_row(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> (i64, i8) {
     (fold_bias(head, w, exp), exp as i8)
 }
 
+/// The largest E at which `c = round(C·2^E)` fits an `i64` with room for the `i32` sum of
+/// [`folded_q`]: each of the d ≤ 32 terms `b_k·m_k·w_k·2^(s_k − 31 + E)` stays below `2^57`,
+/// bounding `|b·m·w|` by the sum of the bit lengths (cheap on a Cortex-M0; at most 2 bits
+/// pessimistic). E is the smaller of this and the exponent the weight columns ask for:
+/// otherwise a head whose weights sit only in rows of tiny scale (a large E) and whose bias
+/// sits in a row of larger scale saturated `c`, and the folded Q left the error bound (see
+/// `tests/fuzz_regressions.rs`). It never binds for a quantizer's heads, where `c` is far
+/// below `2^57`, and it is at least −18 > [`EXP_MIN`] (`|b·m·w| < 2^77`, `s ≤ 30`).
+fn bias_exp_cap(head: &Dense<'_>, w: &[i16]) -> i32 {
+    head.rows()
+        .zip(w)
+        .filter(|((_, b, _, _), &wk)| *b != 0 && wk != 0)
+        .map(|((_, b, m, s), &wk)| {
+            let bits = (32 - b.unsigned_abs().leading_zeros())
+                + (32 - m.unsigned_abs().leading_zeros())
+                + (16 - wk.unsigned_abs().leading_zeros());
+            57 - bits as i32 - (i32::from(s) - 31)
+        })
+        .min()
+        .unwrap_or(i32::MAX)
+}
+
 /// `c = round(C·2^E)`, `C = Σ_k b_k·m_k·w_k·2^(s_k − 31)`: d terms of up to `2^76` each, in
-/// `i128` with saturation.
+/// `i128` with saturation ([`bias_exp_cap`] keeps E low enough that it never saturates).
 fn fold_bias(head: &Dense<'_>, w: &[i16], exp: i32) -> i64 {
     let c: i128 = head
         .rows()
@@ -257,7 +281,8 @@ fn fold_row_exact(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> (i64, i8) {
     let s_max = (0..v.len()).map(|i| column(i).unsigned_abs()).max().unwrap_or(0);
     // Put the largest |S_i| just below 2^15 after scaling by 2^(base − 31 + E).
     let bits = 128 - s_max.leading_zeros() as i32;
-    let exp = if s_max == 0 { 0 } else { (46 - bits - base).clamp(i32::from(EXP_MIN), i32::from(EXP_MAX)) };
+    let exp = if s_max == 0 { 0 } else { 46 - bits - base };
+    let exp = exp.min(bias_exp_cap(head, w)).clamp(i32::from(EXP_MIN), i32::from(EXP_MAX));
     let g = base - 31 + exp;
     for (i, out) in v.iter_mut().enumerate() {
         *out = shift_round_i128(column(i), g).clamp(-i128::from(i16::MAX), i128::from(i16::MAX)) as i16;
@@ -312,6 +337,10 @@ mod tests {
     /// The `i64` fast path agrees with the exact `i128` fold to 1 LSB of `v`, with the same
     /// exponent and bias, on blocks with narrow and wide shift ranges.
     #[test]
+    // 400 random 12×64 blocks, each folded twice (i64 and i128 paths): over 10 minutes under
+    // miri. It is safe integer code, run natively by `cargo test`; miri still runs the fold
+    // through tests/folding.rs and the other unit tests.
+    #[cfg_attr(miri, ignore)]
     fn fast_fold_matches_exact_fold() {
         let mut x = 0x9E37_79B9_7F4A_7C15u64;
         let mut next = move || {

@@ -327,7 +327,12 @@ impl<'a> MlpModel<'a> {
 
     /// The ψ rows of `policy`'s head for `action`: d rows.
     fn head_rows(&self, policy: usize, action: usize) -> Result<Dense<'a>> {
-        let start = (policy * self.actions + action) * self.features;
+        self.head_block(policy * self.actions + action)
+    }
+
+    /// The d ψ rows of head block `block = policy·A + action`.
+    fn head_block(&self, block: usize) -> Result<Dense<'a>> {
+        let start = block * self.features;
         let h = &self.head;
         Dense {
             weights: h.weights,
@@ -433,7 +438,9 @@ impl<'a> MlpModel<'a> {
         let (_, rows) = self.folded_len();
         let cols = self.head_inputs();
         FoldedTask::<V, R>::check_capacity(rows, cols)?;
-        out.fold_rows(task, rows, cols, |r| self.head_rows(r / self.actions, r % self.actions))
+        // Row r is block r (= policy·A + action) directly: no division, which the link-time
+        // no-panic proof could not show to be by a non-zero A.
+        out.fold_rows(task, rows, cols, |r| self.head_block(r))
     }
 
     /// `Q_policy(obs, a)` for every action from a folded task, into `out[..A]`.

@@ -75,6 +75,15 @@ impl<'a> TabularModel<'a> {
         self.w_frac_bits
     }
 
+    /// The A rows (d int16 values each) of a [`TabularModel::psi_rows`] block: what
+    /// `rows.chunks_exact(2·d)` gives, without its assertion that the chunk size is not zero,
+    /// which the link-time no-panic proof (`scripts/no-panic.sh`) cannot discharge. Row `a` is
+    /// bytes `2·d·a .. 2·d·(a + 1)`, always in range for a block of a parsed model.
+    fn action_rows<'r>(&self, rows: &'r [u8]) -> impl Iterator<Item = &'r [u8]> + 'r {
+        let n = 2 * self.features;
+        (0..self.actions).map(move |a| rows.get(a * n..(a + 1) * n).unwrap_or(&[]))
+    }
+
     /// ψ_policy(state, ·) as int16 LE bytes: A rows of d values.
     fn psi_rows(&self, policy: usize, state: usize) -> Result<&'a [u8]> {
         if policy >= self.policies {
@@ -108,7 +117,7 @@ impl<'a> TabularModel<'a> {
         let w = self.task_weights(task)?;
         let rows = self.psi_rows(policy, state)?;
         let out = out.get_mut(..self.actions).ok_or(Error::OutputTooShort)?;
-        for (q, row) in out.iter_mut().zip(rows.chunks_exact(2 * self.features)) {
+        for (q, row) in out.iter_mut().zip(self.action_rows(rows)) {
             *q = dot_q(row, w);
         }
         Ok(())
@@ -120,7 +129,7 @@ impl<'a> TabularModel<'a> {
         let mut best = Best::new();
         for policy in 0..self.policies {
             let rows = self.psi_rows(policy, state)?;
-            for (action, row) in rows.chunks_exact(2 * self.features).enumerate() {
+            for (action, row) in self.action_rows(rows).enumerate() {
                 best.offer(policy as u8, action as u8, dot_q(row, w));
             }
         }

@@ -11,8 +11,9 @@
 //!                | Error { seq, code } | Stats { .. }
 //! ```
 
+use cobs::{EncoderState, PushResult};
 use heapless::Vec;
-use postcard::ser_flavors::{crc::CrcModifier, Cobs, Slice};
+use postcard::ser_flavors::Flavor;
 use serde::{Deserialize, Serialize};
 
 use crate::blob::CRC32;
@@ -116,10 +117,81 @@ pub enum DeviceMsg {
 
 /// Encodes `msg` as one frame, delimiter included, into `buf`; returns the bytes used.
 pub fn encode<'b, T: Serialize>(msg: &T, buf: &'b mut [u8]) -> Result<&'b [u8]> {
-    let cobs = Cobs::try_new(Slice::new(buf)).map_err(|_| Error::FrameOverflow)?;
-    let out = postcard::serialize_with_flavor(msg, CrcModifier::new(cobs, CRC32.digest()))
-        .map_err(|_| Error::FrameOverflow)?;
-    Ok(out)
+    let writer = FrameWriter::new(buf, CRC32.digest()).map_err(|_| Error::FrameOverflow)?;
+    postcard::serialize_with_flavor(msg, writer).map_err(|_| Error::FrameOverflow)
+}
+
+/// The postcard flavor of [`encode`]: `COBS(bytes ‖ CRC-32(bytes)) ‖ 0x00` into a slice.
+///
+/// It writes exactly the bytes of postcard's `CrcModifier<Cobs<Slice>>` (the same
+/// [`EncoderState`] decides them), but only through checked `get_mut`, so a full buffer is an
+/// error and never a panic: postcard's `Cobs` flavor indexes its output with an asserting
+/// `IndexMut`, which the link-time no-panic proof (`scripts/no-panic.sh`) cannot discharge.
+struct FrameWriter<'b, 'c> {
+    buf: &'b mut [u8],
+    len: usize,
+    cobs: EncoderState,
+    digest: crc::Digest<'c, u32>,
+}
+
+impl<'b, 'c> FrameWriter<'b, 'c> {
+    /// Starts a frame with the placeholder of its first COBS code byte.
+    fn new(buf: &'b mut [u8], digest: crc::Digest<'c, u32>) -> postcard::Result<Self> {
+        let mut w = FrameWriter { buf, len: 0, cobs: EncoderState::default(), digest };
+        w.put(0)?;
+        Ok(w)
+    }
+
+    /// Appends one encoded byte.
+    fn put(&mut self, byte: u8) -> postcard::Result<()> {
+        *self.buf.get_mut(self.len).ok_or(postcard::Error::SerializeBufferFull)? = byte;
+        self.len += 1;
+        Ok(())
+    }
+
+    /// Overwrites an already written code byte.
+    fn set(&mut self, idx: usize, byte: u8) -> postcard::Result<()> {
+        *self.buf.get_mut(idx).ok_or(postcard::Error::SerializeBufferFull)? = byte;
+        Ok(())
+    }
+
+    /// Feeds one raw byte to the COBS encoder.
+    fn push_cobs(&mut self, data: u8) -> postcard::Result<()> {
+        match self.cobs.push(data) {
+            PushResult::AddSingle(n) => self.put(n),
+            PushResult::ModifyFromStartAndSkip((idx, code)) => {
+                self.set(idx, code)?;
+                self.put(0)
+            }
+            PushResult::ModifyFromStartAndPushAndSkip((idx, code, n)) => {
+                self.set(idx, code)?;
+                self.put(n)?;
+                self.put(0)
+            }
+        }
+    }
+}
+
+impl<'b> Flavor for FrameWriter<'b, '_> {
+    type Output = &'b [u8];
+
+    fn try_push(&mut self, data: u8) -> postcard::Result<()> {
+        self.digest.update(&[data]);
+        self.push_cobs(data)
+    }
+
+    fn finalize(mut self) -> postcard::Result<&'b [u8]> {
+        let crc = self.digest.clone().finalize();
+        for byte in crc.to_le_bytes() {
+            self.push_cobs(byte)?;
+        }
+        let (idx, code) = self.cobs.clone().finalize();
+        self.set(idx, code)?;
+        self.put(0)?;
+        let FrameWriter { buf, len, .. } = self;
+        let buf: &'b [u8] = buf;
+        buf.get(..len).ok_or(postcard::Error::SerializeBufferFull)
+    }
 }
 
 /// Decodes one frame **without** its delimiter, in place (COBS decoding rewrites `frame`).
@@ -128,7 +200,7 @@ pub fn encode<'b, T: Serialize>(msg: &T, buf: &'b mut [u8]) -> Result<&'b [u8]> 
 /// frames too short to hold one), [`Error::FrameMalformed`] (unknown tag, bad field, a vector
 /// over capacity, or unused bytes).
 pub fn decode<'f, T: Deserialize<'f>>(frame: &'f mut [u8]) -> Result<T> {
-    let n = cobs::decode_in_place(frame).map_err(|_| Error::FrameEncoding)?;
+    let n = cobs_decode_in_place(frame).ok_or(Error::FrameEncoding)?;
     let data = frame.get(..n).ok_or(Error::FrameEncoding)?;
     let split = n.checked_sub(4).ok_or(Error::FrameCrc)?;
     let (body, crc) = data.split_at(split);
@@ -140,6 +212,38 @@ pub fn decode<'f, T: Deserialize<'f>>(frame: &'f mut [u8]) -> Result<T> {
         Ok((msg, [])) => Ok(msg),
         _ => Err(Error::FrameMalformed),
     }
+}
+
+/// COBS-decodes `buf` in place up to its first `0x00` (or its end) and returns the decoded
+/// length, or `None` if `buf` is empty or not valid COBS.
+///
+/// The same acceptance and output as `cobs::decode_in_place` 0.3, whose indexing the link-time
+/// no-panic proof cannot discharge; here every access is checked. The destination never
+/// overtakes the source (`dst < src` after each code byte), so decoding in place is sound.
+fn cobs_decode_in_place(buf: &mut [u8]) -> Option<usize> {
+    if buf.is_empty() {
+        return None;
+    }
+    let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
+    let (mut src, mut dst) = (0usize, 0usize);
+    while src < end {
+        let code = usize::from(*buf.get(src)?);
+        if src + code > end && code != 1 {
+            return None;
+        }
+        src += 1;
+        for _ in 1..code {
+            let byte = *buf.get(src)?;
+            *buf.get_mut(dst)? = byte;
+            src += 1;
+            dst += 1;
+        }
+        if code != 0xFF && src < end {
+            *buf.get_mut(dst)? = 0;
+            dst += 1;
+        }
+    }
+    Some(dst)
 }
 
 fn crc_byte(crc: &[u8], i: usize) -> u8 {

@@ -35,7 +35,9 @@ fn psi_saturates(model: &Model, policy: usize, action: usize, obs: &[i16]) -> bo
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
+    // 256 cases: proptest's default, which the PROPTEST_CASES variable overrides
+    // (scripts/miri.sh sets 8: miri is ~100x slower than native code).
+    #![proptest_config(ProptestConfig::default())]
 
     #[test]
     fn folded_matches_unfolded_and_reference(dims in mlp_dims(), seed in any::<u64>()) {
@@ -96,6 +98,10 @@ proptest! {
 /// The bound-based checks above must compare most rows, not skip them as saturated, and the
 /// folded decisions must mostly be identical to the unfolded ones.
 #[test]
+// 100 random MLPs, each with ψ recomputed per (policy, action, observation): over 10 minutes
+// under miri. Safe code, run natively by `cargo test`; miri still runs the folding property
+// test above.
+#[cfg_attr(miri, ignore)]
 fn folding_checks_are_not_vacuous() {
     let (mut rows, mut saturated, mut same, mut decisions) = (0, 0, 0, 0);
     for seed in 0..100u64 {

@@ -39,7 +39,9 @@ fn max_abs(v: &[f64]) -> f64 {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+    // 256 cases: proptest's default, which the PROPTEST_CASES variable overrides
+    // (scripts/miri.sh sets 8: miri is ~100x slower than native code).
+    #![proptest_config(ProptestConfig::default())]
 
     #[test]
     fn tabular_q_within_bound_and_gpi_agrees(t in table()) {

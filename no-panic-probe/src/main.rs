@@ -1,0 +1,244 @@
+//! Link-time proof that no panic path is reachable from `sf-infer`'s public API.
+//!
+//! `_start` calls every public entry point of `sf-infer` (default features, the device build)
+//! on values hidden behind [`core::hint::black_box`], so the optimiser may assume nothing about
+//! the blob bytes, the frames, the dims, the indices, the observations or the tasks. The panic
+//! handler calls a symbol that exists nowhere: if any panic survives fat LTO, the handler is
+//! live and the link fails with `undefined symbol: sf_infer_panic_path_reachable`. If the
+//! binary links, no call below can panic (bounds checks, `unwrap`, division by zero, `unreachable!`,
+//! slice `copy_from_slice` length checks, ...): LLVM proved each one dead or none existed.
+//!
+//! The binary is never run: it only has to link. `scripts/no-panic.sh` builds it for
+//! thumbv7em-none-eabihf and thumbv6m-none-eabi.
+#![no_std]
+#![no_main]
+
+use core::hint::black_box;
+use core::panic::PanicInfo;
+
+use sf_infer::blob::BlobView;
+use sf_infer::fixed;
+use sf_infer::fold::folded_task_bytes;
+use sf_infer::wire::{self, DeviceMsg, FrameReader, HostMsg, Push, MAX_FRAME};
+use sf_infer::{Error, FoldedTask, Input, Model, Scratch, Task};
+
+#[panic_handler]
+fn panic(_: &PanicInfo) -> ! {
+    extern "C" {
+        /// Defined nowhere, on purpose: referencing it fails the link.
+        fn sf_infer_panic_path_reachable() -> !;
+    }
+    // SAFETY: never executes in a binary that links; its only purpose is the link error.
+    unsafe { sf_infer_panic_path_reachable() }
+}
+
+/// Backing store of the opaque inputs; its contents and the slices handed out are black-boxed.
+static BYTES: [u8; 16384] = [0; 16384];
+static WORDS: [i16; 128] = [0; 128];
+
+/// Opaque bytes: any content, any length (up to the static's, which is itself opaque).
+#[inline(always)]
+fn bytes() -> &'static [u8] {
+    black_box(&BYTES[..])
+}
+
+/// Opaque int16 values (observations, task weights).
+#[inline(always)]
+fn words() -> &'static [i16] {
+    black_box(&WORDS[..])
+}
+
+/// Keeps a result alive without formatting it (formatting would pull in `core::fmt`).
+#[inline(always)]
+fn keep<T>(v: T) {
+    black_box(v);
+}
+
+/// The entry point lld looks for by default; it roots everything below.
+#[no_mangle]
+pub extern "C" fn _start() -> ! {
+    loop {
+        probe_blob(bytes());
+        probe_wire();
+        probe_fixed();
+        probe_task();
+        #[cfg(feature = "canary")]
+        canary();
+    }
+}
+
+/// A panic no optimiser can remove: with `--features canary` the link must fail.
+#[cfg(feature = "canary")]
+#[inline(never)]
+fn canary() {
+    let none: Option<u8> = black_box(None);
+    #[allow(clippy::unwrap_used)]
+    keep(none.unwrap());
+}
+
+/// Parsing, every accessor, and every inference call, for every kind of model.
+#[inline(never)]
+fn probe_blob(bytes: &[u8]) {
+    keep(BlobView::new_checked(bytes).map(|v| (v.kind(), v.body(), v.crc(), v.len(), v.is_empty())));
+    let model = match Model::from_bytes(bytes) {
+        Ok(m) => m,
+        Err(e) => {
+            keep((e.code(), Error::code_name(black_box(e.code()))));
+            return;
+        }
+    };
+    if let Ok(view) = BlobView::new_checked(bytes) {
+        keep(Model::from_view(&view).map(|m| m.policies()));
+    }
+    probe_model(&model);
+    match model {
+        Model::Tabular(t) => {
+            keep((t.policies(), t.states(), t.actions(), t.features(), t.psi_frac_bits(), t.w_frac_bits()));
+            let mut out = [0i16; 64];
+            let n = black_box(out.len());
+            if let Some(out) = out.get_mut(..n) {
+                keep(t.psi(black_box(0), black_box(0), black_box(0), out));
+            }
+            keep(out);
+        }
+        Model::Mlp(m) => {
+            keep((m.policies(), m.actions(), m.features(), m.inputs(), m.layout(), m.trunks()));
+            keep((m.obs_frac_bits(), m.psi_frac_bits(), m.w_frac_bits(), m.scratch_width()));
+            keep(m.hidden_widths().fold(0usize, |a, w| a ^ w));
+            keep(m.input_quant(black_box(0)));
+            keep(m.hidden_zero_point(black_box(0), black_box(0)));
+            keep((m.macs_per_decision(), m.macs_per_decision_folded(), m.folded_len()));
+            let mut out = [0i16; 64];
+            let n = black_box(out.len());
+            let mut scratch = Scratch::<256>::new();
+            if let Some(out) = out.get_mut(..n) {
+                keep(m.psi(black_box(0), words(), black_box(0), &mut scratch, out));
+            }
+            keep(out);
+        }
+    }
+}
+
+/// The `Model` API with opaque inputs, tasks, policies, output lengths and buffer sizes.
+#[inline(never)]
+fn probe_model(model: &Model<'_>) {
+    keep((model.kind(), model.policies(), model.actions(), model.features()));
+    keep((model.psi_frac_bits(), model.w_frac_bits(), model.q_frac_bits(), model.obs_frac_bits()));
+    keep((model.scratch_width(), model.macs_per_decision(), model.macs_per_decision_folded()));
+    keep(model.folded_len());
+
+    let Ok(task) = model.task(words()) else { return };
+    let inputs = [Input::State(black_box(0)), Input::Observation(words())];
+    let input = inputs[black_box(0usize) & 1];
+
+    // The largest scratch a blob can need, and one that may be too small.
+    let mut scratch = Scratch::<256>::new();
+    let mut small = Scratch::<8>::new();
+    keep(model.gpi(input, &task, &mut scratch));
+    keep(model.gpi(input, &task, &mut small));
+
+    let mut q = [0i64; 64];
+    let n = black_box(q.len());
+    if let Some(q) = q.get_mut(..n) {
+        keep(model.q_values(black_box(0), input, &task, &mut scratch, q));
+        keep(model.q_values(black_box(0), input, &task, &mut small, q));
+    }
+
+    // Task folding: a buffer of the firmware's size, and one too small for any MLP.
+    let mut folded = FoldedTask::<4096, 144>::new();
+    keep(model.fold_task(&task, &mut folded));
+    keep((folded.task().map(Task::len), folded.exponent(black_box(0)), folded.error_bound(black_box(0))));
+    keep(model.gpi_folded(input, &folded, &mut scratch));
+    keep(model.gpi_folded(input, &folded, &mut small));
+    if let Some(q) = q.get_mut(..n) {
+        keep(model.q_values_folded(black_box(0), input, &folded, &mut scratch, q));
+    }
+    let mut tiny = FoldedTask::<0, 0>::new();
+    keep(model.fold_task(&task, &mut tiny));
+    keep(model.gpi_folded(input, &tiny, &mut scratch));
+    if let Some(q) = q.get_mut(..n) {
+        keep(model.q_values_folded(black_box(0), input, &tiny, &mut small, q));
+    }
+    keep(q);
+    keep(folded_task_bytes(black_box(0), black_box(0)));
+}
+
+/// Frame reading, decoding (both directions) and encoding.
+#[inline(never)]
+fn probe_wire() {
+    let mut reader = FrameReader::<MAX_FRAME>::new();
+    for &b in bytes() {
+        match reader.push(b) {
+            Push::Frame(f) => match wire::decode::<HostMsg>(f) {
+                Ok(msg) => {
+                    let mut buf = [0u8; MAX_FRAME];
+                    let n = black_box(buf.len());
+                    if let Some(buf) = buf.get_mut(..n) {
+                        keep(wire::encode(&msg, buf).map(|f| f.len()));
+                    }
+                    keep(msg);
+                }
+                Err(e) => keep(e.code()),
+            },
+            Push::Overflow => keep(1u8),
+            Push::Pending => {}
+        }
+    }
+    let mut frame = [0u8; MAX_FRAME];
+    let n = black_box(frame.len());
+    if let Some(f) = frame.get_mut(..n) {
+        keep(wire::decode::<DeviceMsg>(f));
+    }
+    let msg = DeviceMsg::Action {
+        seq: black_box(0),
+        action: black_box(0),
+        policy: black_box(0),
+        q: black_box(0),
+        ticks: black_box(0),
+    };
+    let mut buf = [0u8; MAX_FRAME];
+    let n = black_box(buf.len());
+    if let Some(buf) = buf.get_mut(..n) {
+        keep(wire::encode(&msg, buf).map(|f| f.len()));
+        let stats = DeviceMsg::Stats {
+            stack_peak_bytes: black_box(0),
+            frames_ok: black_box(0),
+            frames_bad: black_box(0),
+            decisions: black_box(0),
+        };
+        keep(wire::encode(&stats, buf).map(|f| f.len()));
+    }
+    if let Ok(w) = heapless::Vec::<i16, 32>::from_slice(words()) {
+        let mut buf = [0u8; MAX_FRAME];
+        let n = black_box(buf.len());
+        if let Some(buf) = buf.get_mut(..n) {
+            keep(wire::encode(&HostMsg::SetTask { w }, buf).map(|f| f.len()));
+        }
+    }
+}
+
+/// The public integer kernels.
+#[inline(never)]
+fn probe_fixed() {
+    let (a, b, s, z) = (black_box(0i32), black_box(0i32), black_box(0i8), black_box(0i8));
+    keep(fixed::saturating_rounding_doubling_high_mul(a, b));
+    keep(fixed::rounding_divide_by_pot(a, black_box(0u32)));
+    keep(fixed::multiply_by_quantized_multiplier(a, b, s));
+    keep(fixed::requantize_i8(a, b, s, z, black_box(0)));
+    keep(fixed::requantize_i16(a, b, s));
+    keep(fixed::dot_q(bytes(), words()));
+    keep(fixed::saturate_i32(black_box(0)));
+    keep(fixed::saturate_i16(black_box(0)));
+}
+
+/// Tasks built and replaced outside a model.
+#[inline(never)]
+fn probe_task() {
+    match Task::new(words()) {
+        Ok(mut t) => {
+            keep(t.set(words()));
+            keep((t.w(), t.len(), t.is_empty()));
+        }
+        Err(e) => keep(e.code()),
+    }
+}

@@ -1,0 +1,89 @@
+#!/usr/bin/env bash
+# Link-time proof that no panic path is reachable from sf-infer's public API.
+#
+# no-panic-probe/ is a no_std, no_main binary whose `_start` calls every public entry point of
+# sf-infer (default features: what a device links) on black-boxed inputs: the blob parser
+# (`Model::from_bytes`, `BlobView`), `gpi`, `q_values`, task folding (`fold_task`,
+# `gpi_folded`, `q_values_folded`), every accessor, `Task`, the integer kernels of `fixed`, and
+# the wire protocol (`FrameReader::push`, `decode`, `encode`). Its panic handler calls
+# `sf_infer_panic_path_reachable`, a symbol defined nowhere. Built with fat LTO, one codegen
+# unit, opt-level 3 and panic = "abort", the handler survives, and the link fails, exactly when
+# some panic (bounds check, unwrap, division by zero, slice length assertion, ...) is not
+# proved dead by the optimiser.
+#
+# It checks thumbv7em-none-eabihf (Cortex-M4F) and thumbv6m-none-eabi (Cortex-M0, where
+# 64-bit arithmetic is library calls), then a self-test: with `--features canary` the probe
+# adds one unremovable panic, and the link must fail, or the proof would be vacuous.
+#
+# Scope: the release configuration (overflow checks off, as in the firmware: arithmetic wraps,
+# which is not a panic). At opt-level "s" (the firmware's size setting) LLVM keeps a few
+# bounds checks it proves at opt-level 3, in postcard's varint writer and core's `Zip`, that a
+# weaker optimiser cannot discharge; those are the same unreachable code, so the proof runs at 3.
+#
+# On failure it lists each remaining panic call site with its inlining chain (needs
+# llvm-objdump and llvm-addr2line), so the path can be found and fixed.
+set -euo pipefail
+cd "$(dirname "$0")/../no-panic-probe"
+
+TARGETS=(thumbv7em-none-eabihf thumbv6m-none-eabi)
+SYMBOL=sf_infer_panic_path_reachable
+
+installed=$(rustup target list --installed)
+for t in "${TARGETS[@]}"; do
+    grep -qx "$t" <<<"$installed" || rustup target add "$t"
+done
+
+log=$(mktemp)
+trap 'rm -f "$log"' EXIT
+
+# Prints every call of a core panic function in a probe linked with the symbol defined, with
+# the source lines (innermost first) that lead to it.
+locate() {
+    local t=$1 dir=target/no-panic-locate
+    if ! command -v llvm-objdump >/dev/null || ! command -v llvm-addr2line >/dev/null; then
+        echo "(install llvm to list the panic call sites: apt-get install llvm)" >&2
+        return
+    fi
+    CARGO_PROFILE_RELEASE_DEBUG=line-tables-only \
+        RUSTFLAGS="-C link-arg=--defsym=$SYMBOL=0" \
+        cargo build --quiet --release --target "$t" --target-dir "$dir" >&2
+    local bin=$dir/$t/release/no-panic-probe
+    llvm-objdump -d --no-show-raw-insn "$bin" |
+        awk '/^[0-9a-f]+ <.*>:$/ { fn = $2 }
+             /\tb[a-z.]*\t.*<.*(panicking|panic_fmt|unwrap_failed|expect_failed|_fail|rust_begin_unwind).*>/ {
+                 a = $1; sub(":", "", a); print a, fn }' |
+        grep -v -E '<_?R?[A-Za-z0-9_]*core[0-9]+(panicking|result|option)' |
+        while read -r addr fn; do
+            echo "  panic call at 0x$addr in $fn" >&2
+            llvm-addr2line -i -f -C -e "$bin" "0x$addr" | paste - - | sed 's/^/      /' >&2
+        done
+}
+
+status=0
+for t in "${TARGETS[@]}"; do
+    if cargo build --release --target "$t" >"$log" 2>&1; then
+        echo "no-panic: $t: probe links, no panic path reachable from sf-infer's public API"
+    elif grep -q "undefined symbol: $SYMBOL" "$log"; then
+        echo "no-panic: $t: FAILED: a panic path is reachable from sf-infer's public API" >&2
+        echo "  (the probe's panic handler survived optimisation, so '$SYMBOL' is referenced)" >&2
+        locate "$t"
+        status=1
+    else
+        cat "$log" >&2
+        echo "no-panic: $t: the probe failed to build for another reason (above)" >&2
+        status=1
+    fi
+done
+
+# Self-test: one panic the optimiser cannot remove must fail the link.
+if cargo build --release --target "${TARGETS[0]}" --features canary >"$log" 2>&1; then
+    echo "no-panic: self-test FAILED: the probe linked with a reachable panic: the proof is vacuous" >&2
+    status=1
+elif grep -q "undefined symbol: $SYMBOL" "$log"; then
+    echo "no-panic: self-test: a reachable panic (--features canary) fails the link, as it must"
+else
+    cat "$log" >&2
+    echo "no-panic: self-test: the canary probe failed to build for another reason (above)" >&2
+    status=1
+fi
+exit "$status"
