@@ -15,10 +15,17 @@ fn demo_runs_the_whole_main_job() {
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "demo failed:\n{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
     for line in ["seed one-hot Q (11.64)", "HIL bit-exact with host sf-infer", "blobs rebuild as shipped"] {
-        let l = stdout.lines().find(|l| l.contains(line)).unwrap_or_else(|| panic!("no {line:?} in\n{stdout}"));
+        let l =
+            stdout.lines().find(|l| l.contains(line)).unwrap_or_else(|| panic!("no {line:?} in\n{stdout}"));
         assert!(l.trim_end().ends_with("ok"), "{l}");
     }
-    for f in ["reacher.sfb", "seed-example.sfb", "reacher.golden.json", "reacher-returns.png", "hil-arm-target8.png"] {
+    for f in [
+        "reacher.sfb",
+        "seed-example.sfb",
+        "reacher.golden.json",
+        "reacher-returns.png",
+        "hil-arm-target8.png",
+    ] {
         assert!(out.join(f).metadata().unwrap().len() > 0, "{f} missing");
     }
     std::fs::remove_dir_all(&out).unwrap();
