@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use sf_train::quant::ptq::PtqOptions;
-use sf_train::quant::{export_checkpoint, golden_vectors, held_out_states, test_tasks, ExportOptions};
+use sf_train::quant::{export_checkpoint, export_report, golden_vectors, ExportOptions};
 
 /// Options of `export` beyond the checkpoint and the output.
 pub struct ExportArgs {
@@ -62,18 +62,7 @@ pub fn export(checkpoint: &Path, out: &Path, a: &ExportArgs) -> anyhow::Result<E
     if !(a.report || a.json) {
         return Ok(ExitCode::SUCCESS);
     }
-    let held = held_out_states(&e, a.held_out, a.seed)?;
-    let r = sf_train::quant::report::report(
-        &e.policy,
-        &e.meta.tasks,
-        &e.meta.config.reacher,
-        e.meta.config.gamma,
-        &e.quantized.blob,
-        &held,
-        &test_tasks(),
-        a.episodes,
-        a.seed,
-    )?;
+    let r = export_report(&e, a.held_out, a.episodes, a.seed)?;
     if a.json {
         let mut v = serde_json::to_value(&r)?;
         v["scheme"] = serde_json::to_value(s)?;

@@ -12,7 +12,7 @@ use std::process::ExitCode;
 /// plots and an arm picture in `out`.
 pub fn demo(out: &std::path::Path, board: sf_train::hil::Board, episodes: usize) -> anyhow::Result<ExitCode> {
     use sf_train::hil::{build_firmware, repo_root, run, HilOptions};
-    use sf_train::quant::{export_checkpoint, golden_vectors, held_out_states, test_tasks, ExportOptions};
+    use sf_train::quant::{export_checkpoint, export_report, golden_vectors, test_tasks, ExportOptions};
     let started = std::time::Instant::now();
     let root = repo_root();
     std::fs::create_dir_all(out)?;
@@ -69,18 +69,7 @@ pub fn demo(out: &std::path::Path, board: sf_train::hil::Board, episodes: usize)
         tab.len(),
         same_as_shipped
     );
-    let held = held_out_states(&e, 2048, 0)?;
-    let q = sf_train::quant::report::report(
-        &e.policy,
-        &e.meta.tasks,
-        &e.meta.config.reacher,
-        e.meta.config.gamma,
-        &e.quantized.blob,
-        &held,
-        &test_tasks(),
-        episodes,
-        0,
-    )?;
+    let q = export_report(&e, 2048, episodes, 0)?;
     println!(
         "  quantization: ε = {:.4}, GPI action agreement {:.1} %, int8/f32 return {:.4}",
         q.eps_max,

@@ -146,3 +146,26 @@ pub fn golden_vectors(e: &Exported, n: usize, seed: u64) -> anyhow::Result<golde
         .collect::<anyhow::Result<_>>()?;
     golden::generate(&q.blob, tasks, observations)
 }
+
+/// The quantization report of an export on the 8 test tasks, from `held_out` states of
+/// [`held_out_states`] and `episodes` greedy episodes per task, both seeded by `seed`.
+pub fn export_report(
+    e: &Exported,
+    held_out: usize,
+    episodes: usize,
+    seed: u64,
+) -> anyhow::Result<report::QuantReport> {
+    let held = held_out_states(e, held_out, seed)?;
+    let cfg = &e.meta.config;
+    report::report(
+        &e.policy,
+        &e.meta.tasks,
+        &cfg.reacher,
+        cfg.gamma,
+        &e.quantized.blob,
+        &held,
+        &test_tasks(),
+        episodes,
+        seed,
+    )
+}
