@@ -23,6 +23,12 @@ pub struct HilArgs {
 
 pub fn hil(a: &HilArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(a.episodes > 0, "--episodes must be at least 1");
+    // Arguments first: a bad --w fails before anything is built or started.
+    let tasks = if a.ws.is_empty() {
+        sf_train::quant::test_tasks()
+    } else {
+        a.ws.iter().map(|s| super::deep::parse_w(s)).collect::<anyhow::Result<_>>()?
+    };
     let blob = std::fs::read(&a.blob).with_context(|| format!("reading the blob {}", a.blob.display()))?;
     let elf = match &a.elf {
         Some(e) => e.clone(),
@@ -32,11 +38,6 @@ pub fn hil(a: &HilArgs) -> anyhow::Result<ExitCode> {
             }
             build_firmware(a.board, &a.blob, &[], None)?
         }
-    };
-    let tasks = if a.ws.is_empty() {
-        sf_train::quant::test_tasks()
-    } else {
-        a.ws.iter().map(|s| super::deep::parse_w(s)).collect::<anyhow::Result<_>>()?
     };
     let golden: Option<Golden> = match &a.golden {
         Some(p) => Some(
