@@ -122,3 +122,25 @@ fn nan_features_stop_training_naming_the_step_and_keep_the_checkpoint() {
     assert_eq!(read_meta(&resolve(&dir).unwrap()).unwrap().step, 300);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn nan_weights_stop_training_naming_the_step_and_keep_the_checkpoint() {
+    let dir = run_dir("nan-w");
+    let cfg = TrainConfig {
+        steps_per_task: 600,
+        replay: 10_000,
+        target_sync: 100,
+        warmup: 100,
+        hidden: vec![16, 16],
+        eval_every: 300,
+        eval_episodes: 1,
+        checkpoint_every: 300,
+        ..TrainConfig::default()
+    };
+    let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+    t.poison_weights_at_step = Some(1000);
+    let err = t.train(None, |_| {}).unwrap_err().to_string();
+    assert!(err.contains("non-finite weights at environment step 1000"), "{err}");
+    assert_eq!(read_meta(&resolve(&dir).unwrap()).unwrap().step, 900);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -115,6 +115,9 @@ pub struct Trainer {
     pub poison_at_update: Option<usize>,
     /// Test hook: make φ NaN at this environment step, to exercise the features check.
     pub poison_features_at_step: Option<usize>,
+    /// Test hook: make one weight NaN after the updates of this step, to exercise the weights
+    /// check (which runs every 1000 steps).
+    pub poison_weights_at_step: Option<usize>,
 }
 
 impl Trainer {
@@ -177,6 +180,7 @@ impl Trainer {
             loss_ema: f64::NAN,
             poison_at_update: None,
             poison_features_at_step: None,
+            poison_weights_at_step: None,
         })
     }
 
@@ -360,6 +364,11 @@ impl Trainer {
                     self.loss_n += 1;
                     self.loss_ema =
                         if self.loss_ema.is_finite() { 0.99 * self.loss_ema + 0.01 * l } else { l };
+                }
+            }
+            if self.poison_weights_at_step == Some(self.step) {
+                if let Some(v) = self.online.all_vars().first() {
+                    v.set(&(v.as_tensor() * f64::NAN)?)?;
                 }
             }
             if self.step % 1000 == 0 && !all_finite(&self.online)? {
