@@ -101,10 +101,9 @@ fn sigkill_during_training_loses_at_most_one_checkpoint_interval() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-#[test]
-fn nan_features_stop_training_naming_the_step_and_keep_the_checkpoint() {
-    let dir = run_dir("nan-phi");
-    let cfg = TrainConfig {
+/// A short run with a checkpoint every 300 steps, for the NaN tests.
+fn tiny() -> TrainConfig {
+    TrainConfig {
         steps_per_task: 600,
         replay: 10_000,
         target_sync: 100,
@@ -114,8 +113,13 @@ fn nan_features_stop_training_naming_the_step_and_keep_the_checkpoint() {
         eval_episodes: 1,
         checkpoint_every: 300,
         ..TrainConfig::default()
-    };
-    let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+    }
+}
+
+#[test]
+fn nan_features_stop_training_naming_the_step_and_keep_the_checkpoint() {
+    let dir = run_dir("nan-phi");
+    let mut t = Trainer::new(tiny(), Objective::train_targets(), &dir, "test".into()).unwrap();
     t.poison_features_at_step = Some(450);
     let err = t.train(None, |_| {}).unwrap_err().to_string();
     assert!(err.contains("non-finite features at environment step 450"), "{err}");
@@ -126,18 +130,7 @@ fn nan_features_stop_training_naming_the_step_and_keep_the_checkpoint() {
 #[test]
 fn nan_weights_stop_training_naming_the_step_and_keep_the_checkpoint() {
     let dir = run_dir("nan-w");
-    let cfg = TrainConfig {
-        steps_per_task: 600,
-        replay: 10_000,
-        target_sync: 100,
-        warmup: 100,
-        hidden: vec![16, 16],
-        eval_every: 300,
-        eval_episodes: 1,
-        checkpoint_every: 300,
-        ..TrainConfig::default()
-    };
-    let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+    let mut t = Trainer::new(tiny(), Objective::train_targets(), &dir, "test".into()).unwrap();
     t.poison_weights_at_step = Some(1000);
     let err = t.train(None, |_| {}).unwrap_err().to_string();
     assert!(err.contains("non-finite weights at environment step 1000"), "{err}");
