@@ -8,6 +8,10 @@ use sf_train::reacher::config::ReacherConfig;
 use sf_train::reacher::env::Reacher;
 use std::hint::black_box;
 
+/// The allocator of the `sf-train` binary, so the bench measures the env as training runs it.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn bench(c: &mut Criterion) {
     for substeps in [1usize, 2, 4] {
         let cfg = ReacherConfig { substeps, physics_dt: 0.02 / substeps as f64, ..ReacherConfig::default() };
@@ -26,6 +30,14 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+    let mut env = Reacher::new(ReacherConfig::default()).expect("valid config");
+    let mut seed = 0u64;
+    c.bench_function("reacher_reset", |b| {
+        b.iter(|| {
+            seed += 1;
+            black_box(env.reset(black_box(seed)))
+        })
+    });
 }
 
 criterion_group!(benches, bench);

@@ -2,6 +2,11 @@
 
 mod commands;
 
+/// rapier2d and candle allocate small vectors on every step; mimalloc takes 8 % off a reacher
+/// step against glibc malloc (bench/reacher_steps.sh). The bench uses the same allocator.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::path::PathBuf;
 use std::process::ExitCode;
 
