@@ -1,16 +1,24 @@
 //! Which quantization stage costs GPI action agreement? Fake-quantizes one stage at a time in
 //! f64 (round-to-nearest, the scheme's scales), then dequantizes the real exporter's
 //! error-feedback weights, and measures agreement with f32 GPI on the export report's held-out
-//! states. Also prints how close the f32 decisions are to ties.
+//! states. Also prints how close the f32 decisions are to ties. Wider variants (int16
+//! activations, 12/16-bit heads, a base + delta head split) are simulated the same way.
 //!
 //! `cargo run --release -p sf-train --example quant_ablation` (about 1 min).
 #![allow(clippy::too_many_arguments, clippy::needless_range_loop, clippy::unwrap_used)]
 use sf_train::deep::policy::{gpi_argmax, SfPolicy};
 use sf_train::quant::{export_checkpoint, held_out_states, test_tasks, ExportOptions};
 
-fn fq(x: f64, scale: f64, zp: f64) -> f64 {
-    (((x / scale).round() + zp).clamp(-128.0, 127.0) - zp) * scale
+/// Fake-quantizes to a `bits`-wide signed integer with zero point `zp` (in units of the 8-bit
+/// grid: finer grids keep the same range).
+fn fq_bits(x: f64, scale8: f64, zp8: f64, bits: u32) -> f64 {
+    let k = f64::from(1u32 << (bits - 8));
+    let (scale, zp) = (scale8 / k, zp8 * k);
+    let (lo, hi) = (-(f64::from(1u32 << (bits - 1))), f64::from(1u32 << (bits - 1)) - 1.0);
+    (((x / scale).round() + zp).clamp(lo, hi) - zp) * scale
 }
+
+type RowQuant<'a> = dyn Fn(&[f64]) -> Vec<f64> + 'a;
 
 fn psi_fake(
     p: &SfPolicy,
@@ -21,10 +29,14 @@ fn psi_fake(
     qhid: bool,
     qwt: bool,
     qwh: u8,
+    act_bits: u32,
 ) -> Vec<f32> {
     let qw = qwt;
-    let mut x: Vec<f64> =
-        obs.iter().zip(ranges).map(|(&o, &r)| if qin { fq(o, r / 127.0, 0.0) } else { o }).collect();
+    let mut x: Vec<f64> = obs
+        .iter()
+        .zip(ranges)
+        .map(|(&o, &r)| if qin { fq_bits(o, r / 127.0, 0.0, act_bits) } else { o })
+        .collect();
     let wq = |row: &[f32]| -> Vec<f64> {
         let m = row.iter().map(|w| w.abs()).fold(0.0f32, f32::max) as f64 / 127.0;
         row.iter().map(|&w| if qw && m > 0.0 { (w as f64 / m).round() * m } else { w as f64 }).collect()
@@ -36,13 +48,22 @@ fn psi_fake(
             let v: f64 = row.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>() + layer.b[r] as f64;
             let v = v.max(0.0);
             let s = act[0][l] / 255.0;
-            y.push(if qhid { fq(v, s, -128.0) } else { v });
+            y.push(if qhid { fq_bits(v, s, -128.0, act_bits) } else { v });
         }
         x = y;
     }
-    let q8 = |row: &[f64]| -> Vec<f64> {
-        let m = row.iter().map(|w| w.abs()).fold(0.0f64, f64::max) / 127.0;
+    let qn = |row: &[f64], bits: i32| -> Vec<f64> {
+        let m = row.iter().map(|w| w.abs()).fold(0.0f64, f64::max) / (2f64.powi(bits - 1) - 1.0);
         row.iter().map(|&w| if m > 0.0 { (w / m).round() * m } else { w }).collect()
+    };
+    let q8 = |row: &[f64]| qn(row, 8);
+    let exact = |row: &[f64]| row.to_vec();
+    // qwh: 0 exact, 1 int8, 3 int12, 4 int16; 2 base + delta both int8, 5 only the delta int8,
+    // 6 only the base int8.
+    let (qb, qd): (&RowQuant, &RowQuant) = match qwh {
+        5 => (&exact, &q8),
+        6 => (&q8, &exact),
+        _ => (&q8, &q8),
     };
     let mut out = Vec::new();
     for head in &p.heads {
@@ -52,16 +73,18 @@ fn psi_fake(
         let rows: Vec<Vec<f64>> = match qwh {
             0 => rows,
             1 => rows.iter().map(|r| q8(r)).collect(),
+            3 => rows.iter().map(|r| qn(r, 12)).collect(),
+            4 => rows.iter().map(|r| qn(r, 16)).collect(),
             _ => {
                 // base per feature k = mean over the 9 actions; delta per (a, k)
                 let mut out_rows = rows.clone();
                 for k in 0..12 {
                     let base: Vec<f64> =
                         (0..h).map(|i| (0..9).map(|a| rows[a * 12 + k][i]).sum::<f64>() / 9.0).collect();
-                    let bq = q8(&base);
+                    let bq = qb(&base);
                     for a in 0..9 {
                         let delta: Vec<f64> = (0..h).map(|i| rows[a * 12 + k][i] - base[i]).collect();
-                        let dq = q8(&delta);
+                        let dq = qd(&delta);
                         out_rows[a * 12 + k] = (0..h).map(|i| bq[i] + dq[i]).collect();
                     }
                 }
@@ -81,21 +104,32 @@ fn main() -> anyhow::Result<()> {
     let s = &e.quantized.scheme;
     println!("ranges {:?} act {:?}", s.input_ranges, s.activation_max);
     let (a, d, p) = (9, 12, 4);
-    for (name, qi, qh, qw, qwh) in [
-        ("none", false, false, false, 0u8),
-        ("inputs", true, false, false, 0),
-        ("hidden", false, true, false, 0),
-        ("w-trunk", false, false, true, 0),
-        ("w-head", false, false, false, 1),
-        ("w-head-decomp", false, false, false, 2),
-        ("all", true, true, true, 1),
-        ("all-decomp", true, true, true, 2),
+    // act_bits 16: TFLite's 16x8 mode (int16 activations, int8 weights).
+    for (name, qi, qh, qw, qwh, act_bits) in [
+        ("none", false, false, false, 0u8, 8u32),
+        ("inputs", true, false, false, 0, 8),
+        ("hidden", false, true, false, 0, 8),
+        ("inputs16", true, false, false, 0, 16),
+        ("hidden16", false, true, false, 0, 16),
+        ("w-trunk", false, false, true, 0, 8),
+        ("w-head", false, false, false, 1, 8),
+        ("w-head-decomp", false, false, false, 2, 8),
+        ("w-all-decomp", false, false, true, 2, 8),
+        ("w-head-delta-only", false, false, false, 5, 8),
+        ("w-head-base-only", false, false, false, 6, 8),
+        ("w-head12", false, false, false, 3, 8),
+        ("w-head16", false, false, false, 4, 8),
+        ("16x8-head16", true, true, true, 4, 16),
+        ("all", true, true, true, 1, 8),
+        ("all-decomp", true, true, true, 2, 8),
+        ("all-16x8", true, true, true, 1, 16),
+        ("all-16x8-decomp", true, true, true, 2, 16),
     ] {
         let (mut agree, mut n) = (0, 0);
         for w in test_tasks() {
             for o in &held {
                 let f = e.policy.psi(o);
-                let q = psi_fake(&e.policy, o, &s.input_ranges, &s.activation_max, qi, qh, qw, qwh);
+                let q = psi_fake(&e.policy, o, &s.input_ranges, &s.activation_max, qi, qh, qw, qwh, act_bits);
                 let b = gpi_argmax(&f, a, d, &w, 0..p);
                 let c = gpi_argmax(&q, a, d, &w, 0..p);
                 agree += usize::from(b.1 == c.1);

@@ -75,6 +75,19 @@ fn export_json_report_has_the_documented_fields() {
     let agreement = v["action_agreement"].as_f64().unwrap();
     assert!((0.5..=1.0).contains(&agreement), "agreement {agreement}");
     assert_eq!(v["bounds"].as_array().unwrap().len(), 8);
+    // int8 can only trade the f32 action for one whose f32 GPI value is within 2ε of it: both
+    // integer values are within ε (folded) of their f32 ones.
+    let (mean, max) = (v["action_regret_mean"].as_f64().unwrap(), v["action_regret_max"].as_f64().unwrap());
+    let eps_folded = v["eps_max_folded"].as_f64().unwrap();
+    assert!(
+        0.0 <= mean && mean <= max && max <= 2.0 * eps_folded + 1e-9,
+        "regret {mean} {max} ε {eps_folded}"
+    );
+    let ties = v["near_tie_fraction"].as_f64().unwrap();
+    let beyond = v["action_agreement_beyond_ties"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&ties) && (0.0..=1.0).contains(&beyond));
+    // Agreement overall is the tie and non-tie agreements weighted; near-ties can only lower it.
+    assert!(agreement <= (1.0 - ties) * beyond + ties + 1e-9, "{agreement} {ties} {beyond}");
     // The blob it wrote is valid.
     assert!(sf_infer::Model::from_bytes(&std::fs::read(&out).unwrap()).is_ok());
     std::fs::remove_dir_all(&dir).unwrap();

@@ -82,6 +82,15 @@ pub fn export(checkpoint: &Path, out: &Path, a: &ExportArgs) -> anyhow::Result<E
             100.0 * r.action_agreement,
             100.0 * r.action_agreement_unfolded
         );
+        println!(
+            "  {:.1} % of f32 decisions are near-ties (best − second < 0.001); agreement on the rest {:.2} %",
+            100.0 * r.near_tie_fraction,
+            100.0 * r.action_agreement_beyond_ties
+        );
+        println!(
+            "  f32 GPI value given up by the int8 action: mean {:.5}, max {:.4}",
+            r.action_regret_mean, r.action_regret_max
+        );
         println!("  return on the 8 test tasks, {} greedy episodes each: f32 {:.2}, int8 {:.2}, ratio {:.4}  (goal ≥ 0.99)",
             r.episodes, r.return_f32, r.return_int8, r.return_ratio);
         println!("  bound 2/(1−γ)·(φ_max·min_j‖w−w_j‖ + ε), φ_max = {:.3}, γ = {}:", r.phi_max, r.gamma);

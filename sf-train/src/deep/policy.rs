@@ -93,6 +93,23 @@ impl SfPolicy {
 
 /// `Q_j(a) = ψ̂_j(a)ᵀ w` for the listed policies: `(policy, action, q)` of the GPI argmax, ties to
 /// the lowest action then the lowest policy.
+/// `max_j ψ_j(s, action)ᵀw`: the GPI value of one action over `policies`.
+pub fn gpi_value(
+    psi: &[f32],
+    actions: usize,
+    features: usize,
+    w: &[f64],
+    policies: impl Iterator<Item = usize>,
+    action: usize,
+) -> f64 {
+    policies
+        .map(|j| {
+            let row = &psi[(j * actions + action) * features..][..features];
+            row.iter().zip(w).map(|(p, w)| f64::from(*p) * w).sum::<f64>()
+        })
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
 pub fn gpi_argmax(
     psi: &[f32],
     actions: usize,

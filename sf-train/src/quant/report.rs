@@ -9,7 +9,7 @@ use sf_infer::{FoldedTask, Input, Model, Scratch};
 
 use super::{obs_fixed, w_fixed};
 use crate::deep::eval::eval_seed;
-use crate::deep::policy::{gpi_argmax, SfPolicy};
+use crate::deep::policy::{gpi_argmax, gpi_value, SfPolicy};
 use crate::env::Env;
 use crate::reacher::config::{ReacherConfig, ACTIONS, FEATURES, OBS_DIM};
 use crate::reacher::env::{Observation, Reacher};
@@ -105,6 +105,16 @@ pub struct QuantReport {
     pub action_agreement: f64,
     /// The same for the unfolded int8 path.
     pub action_agreement_unfolded: f64,
+    /// Mean f32 GPI value given up by taking the int8 (folded) action instead of the f32 one:
+    /// `max_a Q̃(a) − Q̃(a_int8)` with `Q̃(a) = max_j ψ_j(s,a)ᵀw` in f32. Zero where they agree.
+    pub action_regret_mean: f64,
+    /// Max of the same over the held-out decisions.
+    pub action_regret_max: f64,
+    /// Fraction of decisions where the f32 GPI values of the best and second-best action are
+    /// closer than 0.001, i.e. ties at a precision no 8-bit weight reaches.
+    pub near_tie_fraction: f64,
+    /// Agreement (folded) on the other decisions, those with an f32 gap of at least 0.001.
+    pub action_agreement_beyond_ties: f64,
     /// Mean over the test tasks of the f32 GPI return.
     pub return_f32: f64,
     /// Mean over the test tasks of the int8 GPI return.
@@ -148,6 +158,8 @@ pub fn report(
     let mut folded = Box::new(HostFolded::new());
     let (mut eps_u, mut eps_f, mut sum_f, mut n) = (0.0f64, 0.0f64, 0.0f64, 0usize);
     let (mut agree_f, mut agree_u, mut decisions) = (0usize, 0usize, 0usize);
+    let (mut regret_sum, mut regret_max, mut near_ties) = (0.0f64, 0.0f64, 0usize);
+    let mut agree_beyond_ties = 0usize;
     let mut q_u = vec![0i64; a];
     let mut q_f = vec![0i64; a];
     for w in tasks {
@@ -174,11 +186,21 @@ pub fn report(
                     n += 1;
                 }
             }
-            let best = gpi_argmax(&psi, a, d, w, 0..p).1;
+            let (_, best, q_best) = gpi_argmax(&psi, a, d, w, 0..p);
             let du = model.gpi(input, &task, &mut scratch).map_err(anyhow::Error::msg)?;
             let df = model.gpi_folded(input, &*folded, &mut scratch).map_err(anyhow::Error::msg)?;
             agree_u += usize::from(usize::from(du.action) == best);
             agree_f += usize::from(usize::from(df.action) == best);
+            let regret = q_best - gpi_value(&psi, a, d, w, 0..p, usize::from(df.action));
+            regret_sum += regret;
+            regret_max = regret_max.max(regret);
+            let second = (0..a)
+                .filter(|&act| act != best)
+                .map(|act| gpi_value(&psi, a, d, w, 0..p, act))
+                .fold(f64::NEG_INFINITY, f64::max);
+            let near_tie = q_best - second < 1e-3;
+            near_ties += usize::from(near_tie);
+            agree_beyond_ties += usize::from(!near_tie && usize::from(df.action) == best);
             decisions += 1;
         }
     }
@@ -219,6 +241,10 @@ pub fn report(
         eps_max_folded: eps_f,
         action_agreement: agree_f as f64 / decisions.max(1) as f64,
         action_agreement_unfolded: agree_u as f64 / decisions.max(1) as f64,
+        action_regret_mean: regret_sum / decisions.max(1) as f64,
+        action_regret_max: regret_max,
+        near_tie_fraction: near_ties as f64 / decisions.max(1) as f64,
+        action_agreement_beyond_ties: agree_beyond_ties as f64 / (decisions - near_ties).max(1) as f64,
         return_f32,
         return_int8,
         return_ratio: return_int8 / return_f32,
