@@ -6,7 +6,7 @@
 //!
 //! `cargo run --release -p sf-train --example quant_ablation` (about 1 min).
 #![allow(clippy::too_many_arguments, clippy::needless_range_loop, clippy::unwrap_used)]
-use sf_train::deep::policy::{gpi_argmax, SfPolicy};
+use sf_train::deep::policy::{gpi_argmax, gpi_value, SfPolicy};
 use sf_train::quant::{export_checkpoint, held_out_states, test_tasks, ExportOptions};
 
 /// Fake-quantizes to a `bits`-wide signed integer with zero point `zp` (in units of the 8-bit
@@ -158,19 +158,7 @@ fn main() -> anyhow::Result<()> {
     for w in test_tasks() {
         for o in &held {
             let f = e.policy.psi(o);
-            let mut per_action: Vec<f64> = (0..a)
-                .map(|act| {
-                    (0..p)
-                        .map(|j| {
-                            f[(j * a + act) * d..][..d]
-                                .iter()
-                                .zip(&w)
-                                .map(|(x, y)| *x as f64 * y)
-                                .sum::<f64>()
-                        })
-                        .fold(f64::NEG_INFINITY, f64::max)
-                })
-                .collect();
+            let mut per_action: Vec<f64> = (0..a).map(|act| gpi_value(&f, a, d, &w, 0..p, act)).collect();
             per_action.sort_by(|x, y| y.partial_cmp(x).unwrap());
             let gap = per_action[0] - per_action[1];
             for (i, t) in [0.001, 0.01, 0.03, 0.1].iter().enumerate() {

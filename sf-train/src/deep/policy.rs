@@ -91,8 +91,12 @@ impl SfPolicy {
     }
 }
 
-/// `Q_j(a) = ψ̂_j(a)ᵀ w` for the listed policies: `(policy, action, q)` of the GPI argmax, ties to
-/// the lowest action then the lowest policy.
+/// `ψ̂_j(a)ᵀ w` from the flat `[policy][action][feature]` ψ.
+fn q_of(psi: &[f32], actions: usize, features: usize, w: &[f64], j: usize, a: usize) -> f64 {
+    let row = &psi[(j * actions + a) * features..][..features];
+    row.iter().zip(w).map(|(p, w)| f64::from(*p) * w).sum()
+}
+
 /// `max_j ψ_j(s, action)ᵀw`: the GPI value of one action over `policies`.
 pub fn gpi_value(
     psi: &[f32],
@@ -102,14 +106,11 @@ pub fn gpi_value(
     policies: impl Iterator<Item = usize>,
     action: usize,
 ) -> f64 {
-    policies
-        .map(|j| {
-            let row = &psi[(j * actions + action) * features..][..features];
-            row.iter().zip(w).map(|(p, w)| f64::from(*p) * w).sum::<f64>()
-        })
-        .fold(f64::NEG_INFINITY, f64::max)
+    policies.map(|j| q_of(psi, actions, features, w, j, action)).fold(f64::NEG_INFINITY, f64::max)
 }
 
+/// `Q_j(a) = ψ̂_j(a)ᵀ w` for the listed policies: `(policy, action, q)` of the GPI argmax, ties to
+/// the lowest action then the lowest policy.
 pub fn gpi_argmax(
     psi: &[f32],
     actions: usize,
@@ -120,8 +121,7 @@ pub fn gpi_argmax(
     let mut best = (0, 0, f64::NEG_INFINITY);
     for j in policies {
         for a in 0..actions {
-            let row = &psi[(j * actions + a) * features..][..features];
-            let q: f64 = row.iter().zip(w).map(|(p, w)| f64::from(*p) * w).sum();
+            let q = q_of(psi, actions, features, w, j, a);
             if q > best.2 || (q == best.2 && a < best.1) {
                 best = (j, a, q);
             }
