@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-use sf_train::deep::checkpoint::{read_meta, resolve};
+use sf_train::deep::checkpoint::{read_meta, resolve, REPLAY_FILE};
 use sf_train::deep::config::{ConfigError, TrainConfig};
 use sf_train::deep::sfdqn::{Objective, Trainer};
 
@@ -64,9 +64,22 @@ fn resume_continues_from_the_last_checkpoint() {
     drop(t);
     let mut r = Trainer::resume(&dir, "test --resume".into()).unwrap();
     assert_eq!(r.step, 900);
+    // The buffer comes back whole, so updates continue at once instead of after a new warm-up.
+    assert_eq!(r.replay_len(), 900);
+    r.train(Some(901), |_| {}).unwrap();
+    assert_eq!(r.updates, 900 - 100 + 1 + 1);
     let ckpt = r.train(None, |_| {}).unwrap();
     let meta = read_meta(&ckpt).unwrap();
     assert_eq!(meta.step, 2400);
+    // Only the newest checkpoint keeps its replay buffer.
+    let with_replay: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("meta.json").exists())
+        .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), p.join(REPLAY_FILE).exists()))
+        .collect();
+    assert_eq!(with_replay.len(), 2, "{with_replay:?}");
+    assert!(with_replay.iter().all(|(name, has)| *has == name.ends_with("2400")), "{with_replay:?}");
     let steps: Vec<usize> = meta.history.iter().map(|h| h.step).collect();
     assert_eq!(steps, (1..=16).map(|i| i * 150).collect::<Vec<_>>());
 }

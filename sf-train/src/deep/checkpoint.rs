@@ -4,12 +4,14 @@
 //! ```text
 //! runs/NAME/
 //!   latest                      name of the newest complete checkpoint (replaced by rename)
-//!   ckpt-000020000/online.safetensors, target.safetensors, meta.json
+//!   ckpt-000020000/online.safetensors, target.safetensors, meta.json[, replay.safetensors]
 //! ```
 //! A checkpoint directory is written completely under a temporary name and renamed into place;
 //! only then is `latest` replaced (write `latest.tmp`, rename). A kill at any moment leaves the
 //! previous checkpoint intact and `latest` pointing at a complete one. Older checkpoints are
-//! removed after the switch, keeping the newest two.
+//! removed after the switch, keeping the newest two. Only the newest keeps its replay buffer
+//! (`replay.safetensors`, up to `replay · (13 + d) · 4` bytes, 40 MB after a 400k-step run):
+//! `--resume` needs it, evaluation and export do not.
 
 use std::path::{Path, PathBuf};
 
@@ -19,6 +21,10 @@ use serde::{Deserialize, Serialize};
 
 use super::config::TrainConfig;
 use super::net::NetShape;
+use super::replay::Replay;
+
+/// The replay buffer's file inside a checkpoint directory.
+pub const REPLAY_FILE: &str = "replay.safetensors";
 
 /// One point of a learning curve.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -60,8 +66,14 @@ pub struct Meta {
     pub command: String,
 }
 
-/// Writes a checkpoint atomically and points `latest` at it.
-pub fn save(run: &Path, online: &VarMap, target: &VarMap, meta: &Meta) -> anyhow::Result<PathBuf> {
+/// Writes a checkpoint (with the replay buffer) atomically and points `latest` at it.
+pub fn save(
+    run: &Path,
+    online: &VarMap,
+    target: &VarMap,
+    replay: &Replay,
+    meta: &Meta,
+) -> anyhow::Result<PathBuf> {
     std::fs::create_dir_all(run).with_context(|| format!("creating {}", run.display()))?;
     let name = format!("ckpt-{:09}", meta.step);
     let tmp = run.join(format!(".{name}.tmp"));
@@ -72,6 +84,7 @@ pub fn save(run: &Path, online: &VarMap, target: &VarMap, meta: &Meta) -> anyhow
     std::fs::create_dir_all(&tmp)?;
     online.save(tmp.join("online.safetensors"))?;
     target.save(tmp.join("target.safetensors"))?;
+    replay.save(&tmp.join(REPLAY_FILE))?;
     std::fs::write(tmp.join("meta.json"), serde_json::to_string_pretty(meta)?)?;
     if dir.exists() {
         std::fs::remove_dir_all(&dir)?;
@@ -88,6 +101,9 @@ pub fn save(run: &Path, online: &VarMap, target: &VarMap, meta: &Meta) -> anyhow
     old.sort();
     for p in old.iter().rev().skip(2) {
         let _ = std::fs::remove_dir_all(p);
+    }
+    for p in old.iter().rev().skip(1).take(1) {
+        let _ = std::fs::remove_file(p.join(REPLAY_FILE));
     }
     Ok(dir)
 }

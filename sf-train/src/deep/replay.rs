@@ -1,5 +1,14 @@
-//! A uniform replay buffer of reacher transitions, stored flat in f32.
+//! A uniform replay buffer of reacher transitions, stored flat in f32, and its safetensors file.
+//!
+//! The buffer is saved with each checkpoint so that `--resume` continues SF-DQN on the same data:
+//! a fresh buffer would hold only the current task's transitions, and every earlier policy's SFs
+//! would then be trained on that task's state distribution alone until the run ends.
 
+use std::collections::HashMap;
+use std::path::Path;
+
+use anyhow::Context;
+use candle_core::{DType, Device, Tensor};
 use rand::Rng;
 
 use crate::reacher::config::OBS_DIM;
@@ -75,6 +84,74 @@ impl Replay {
         self.next = (self.next + 1) % self.cap;
     }
 
+    /// Writes the buffer as safetensors: `obs [n, 6]`, `action [n]` (u32), `phi [n, d]`,
+    /// `next_obs [n, 6]` in storage order, and `next [1]` (u32), the ring's write position.
+    pub fn save(&self, path: &Path) -> anyhow::Result<()> {
+        let (n, d) = (self.len, self.features);
+        let dev = Device::Cpu;
+        let tensors: HashMap<String, Tensor> = [
+            ("obs", Tensor::from_slice(&self.obs, (n, OBS_DIM), &dev)?),
+            ("action", Tensor::from_slice(&self.action, n, &dev)?),
+            ("phi", Tensor::from_slice(&self.phi, (n, d), &dev)?),
+            ("next_obs", Tensor::from_slice(&self.next_obs, (n, OBS_DIM), &dev)?),
+            ("next", Tensor::from_slice(&[self.next as u32], 1, &dev)?),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        candle_core::safetensors::save(&tensors, path).with_context(|| format!("writing {}", path.display()))
+    }
+
+    /// Reads a buffer written by [`Replay::save`] into one of capacity `cap` with `features`
+    /// features, checking every tensor's dtype and shape against them.
+    pub fn load(path: &Path, cap: usize, features: usize) -> anyhow::Result<Replay> {
+        let what = || format!("replay buffer {}", path.display());
+        let mut t = candle_core::safetensors::load(path, &Device::Cpu).with_context(what)?;
+        let mut take = |name: &str, dtype: DType, cols: Option<usize>| -> anyhow::Result<Tensor> {
+            let x = t.remove(name).ok_or_else(|| anyhow::anyhow!("{}: no tensor `{name}`", what()))?;
+            let ok = x.dtype() == dtype
+                && match cols {
+                    Some(c) => x.dims().len() == 2 && x.dims()[1] == c,
+                    None => x.dims().len() == 1,
+                };
+            anyhow::ensure!(
+                ok,
+                "{}: `{name}` is {:?} {:?}, expected {dtype:?} with {}",
+                what(),
+                x.dtype(),
+                x.dims(),
+                cols.map_or("one dimension".to_string(), |c| format!("{c} columns"))
+            );
+            Ok(x)
+        };
+        let obs = take("obs", DType::F32, Some(OBS_DIM))?;
+        let action = take("action", DType::U32, None)?;
+        let phi = take("phi", DType::F32, Some(features))?;
+        let next_obs = take("next_obs", DType::F32, Some(OBS_DIM))?;
+        let next = take("next", DType::U32, None)?.to_vec1::<u32>()?;
+        let len = obs.dims()[0];
+        anyhow::ensure!(
+            action.dims()[0] == len && phi.dims()[0] == len && next_obs.dims()[0] == len,
+            "{}: tensors hold different numbers of transitions",
+            what()
+        );
+        anyhow::ensure!(len <= cap, "{}: {len} transitions exceed the configured replay of {cap}", what());
+        let next = match next.as_slice() {
+            [n] if (*n as usize) < cap.max(1) && (len == cap || *n as usize == len) => *n as usize,
+            _ => anyhow::bail!("{}: write position {next:?} is inconsistent with {len} of {cap}", what()),
+        };
+        Ok(Replay {
+            cap,
+            features,
+            len,
+            next,
+            obs: obs.flatten_all()?.to_vec1()?,
+            action: action.to_vec1()?,
+            phi: phi.flatten_all()?.to_vec1()?,
+            next_obs: next_obs.flatten_all()?.to_vec1()?,
+        })
+    }
+
     /// `n` transitions uniformly with replacement.
     pub fn sample(&self, n: usize, rng: &mut impl Rng) -> Batch {
         let mut b = Batch {
@@ -91,5 +168,64 @@ impl Replay {
             b.next_obs.extend_from_slice(&self.next_obs[i * OBS_DIM..(i + 1) * OBS_DIM]);
         }
         b
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn filled(cap: usize, n: usize) -> Replay {
+        let mut r = Replay::new(cap, 3);
+        for i in 0..n {
+            let x = i as f64;
+            r.push(&[x; OBS_DIM], i % 9, &[x, -x, 0.5 * x], &[x + 1.0; OBS_DIM]);
+        }
+        r
+    }
+
+    fn same(a: &Replay, b: &Replay) {
+        assert_eq!((a.len, a.next, a.cap, a.features), (b.len, b.next, b.cap, b.features));
+        assert_eq!((&a.obs, &a.action, &a.phi, &a.next_obs), (&b.obs, &b.action, &b.phi, &b.next_obs));
+        let (mut ra, mut rb) = (ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(1));
+        let (x, y) = (a.sample(64, &mut ra), b.sample(64, &mut rb));
+        assert_eq!((x.obs, x.action, x.phi, x.next_obs), (y.obs, y.action, y.phi, y.next_obs));
+    }
+
+    #[test]
+    fn a_saved_buffer_loads_identically_partly_full_and_wrapped() {
+        let dir = std::env::temp_dir().join(format!("sf-replay-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (n, name) in [(7usize, "partial"), (23, "wrapped")] {
+            let r = filled(10, n);
+            let p = dir.join(format!("{name}.safetensors"));
+            r.save(&p).unwrap();
+            let back = Replay::load(&p, 10, 3).unwrap();
+            same(&r, &back);
+            assert_eq!(back.next, n % 10);
+        }
+    }
+
+    #[test]
+    fn a_mismatched_or_corrupt_buffer_is_refused_by_name() {
+        let dir = std::env::temp_dir().join(format!("sf-replay-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("r.safetensors");
+        filled(10, 7).save(&p).unwrap();
+        let refused = |cap, d| match Replay::load(&p, cap, d) {
+            Ok(_) => panic!("a bad buffer was accepted"),
+            Err(e) => format!("{e:#}"),
+        };
+        let err = refused(10, 12);
+        assert!(err.contains("`phi`") && err.contains("12 columns"), "{err}");
+        let err = refused(5, 3);
+        assert!(err.contains("exceed the configured replay of 5"), "{err}");
+        let mut bytes = std::fs::read(&p).unwrap();
+        bytes.truncate(bytes.len() / 2);
+        std::fs::write(&p, bytes).unwrap();
+        let err = refused(10, 3);
+        assert!(err.contains("replay buffer") && err.contains("r.safetensors"), "{err}");
     }
 }

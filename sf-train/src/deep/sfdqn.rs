@@ -184,10 +184,11 @@ impl Trainer {
         })
     }
 
-    /// Resumes from the newest checkpoint of `run`: weights, target weights, counters, RNG
-    /// position and learning curve. The replay buffer and Adam's moments are not saved (the
-    /// buffer is up to 130 MB); they refill during a fresh warm-up of `warmup` steps, and the
-    /// episode in progress restarts.
+    /// Resumes from the newest checkpoint of `run`: weights, target weights, replay buffer,
+    /// counters, RNG position and learning curve. Adam's moments are not saved (candle's `AdamW`
+    /// does not expose them), so they restart from zero with fresh bias correction; the episode
+    /// in progress restarts. A checkpoint without a replay file (written before it was saved)
+    /// resumes with an empty buffer and a fresh warm-up of `warmup` steps, and says so on stderr.
     pub fn resume(run: &Path, command: String) -> anyhow::Result<Trainer> {
         let dir = checkpoint::resolve(run)?;
         let meta = checkpoint::read_meta(&dir)?;
@@ -198,6 +199,17 @@ impl Trainer {
         let mut t = Trainer::new(meta.config.clone(), objective, run, command)?;
         t.online.load(dir.join("online.safetensors"))?;
         t.target.load(dir.join("target.safetensors"))?;
+        let replay = dir.join(checkpoint::REPLAY_FILE);
+        if replay.exists() {
+            t.replay = Replay::load(&replay, t.cfg.replay, t.shape.features)?;
+        } else {
+            eprintln!(
+                "warning: {} has no {}; resuming with an empty replay buffer (only new transitions \
+                 will train the SFs of earlier policies)",
+                dir.display(),
+                checkpoint::REPLAY_FILE
+            );
+        }
         t.step = meta.step;
         t.updates = meta.updates;
         t.history = meta.history.clone();
@@ -206,6 +218,11 @@ impl Trainer {
         t.obs = t.env.reset(episode_seed(t.cfg.seed, t.step as u64));
         t.last_checkpoint = Some(dir);
         Ok(t)
+    }
+
+    /// Transitions in the replay buffer.
+    pub fn replay_len(&self) -> usize {
+        self.replay.len()
     }
 
     /// Total environment steps of the whole run.
@@ -323,7 +340,7 @@ impl Trainer {
             wall_seconds: self.wall_before + started.elapsed().as_secs_f64(),
             command: self.command.clone(),
         };
-        let dir = checkpoint::save(&self.run, &self.online, &self.target, &meta)?;
+        let dir = checkpoint::save(&self.run, &self.online, &self.target, &self.replay, &meta)?;
         self.last_checkpoint = Some(dir.clone());
         Ok(dir)
     }
@@ -356,7 +373,8 @@ impl Trainer {
             self.obs =
                 if done { self.env.reset(episode_seed(self.cfg.seed, self.step as u64 + 1)) } else { next };
             self.step += 1;
-            // Updates start once the replay holds `warmup` transitions (again after a resume).
+            // Updates start once the replay holds `warmup` transitions (again after resuming from a
+            // checkpoint without a saved buffer).
             if self.replay.len() >= self.cfg.warmup.max(self.cfg.batch) {
                 for _ in 0..self.cfg.updates_per_step {
                     let l = self.update(task)?;
