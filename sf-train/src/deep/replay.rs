@@ -190,15 +190,17 @@ mod tests {
         assert_eq!((a.len, a.next, a.cap, a.features), (b.len, b.next, b.cap, b.features));
         assert_eq!((&a.obs, &a.action, &a.phi, &a.next_obs), (&b.obs, &b.action, &b.phi, &b.next_obs));
         let (mut ra, mut rb) = (ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(1));
-        let (x, y) = (a.sample(64, &mut ra), b.sample(64, &mut rb));
-        assert_eq!((x.obs, x.action, x.phi, x.next_obs), (y.obs, y.action, y.phi, y.next_obs));
+        if !a.is_empty() {
+            let (x, y) = (a.sample(64, &mut ra), b.sample(64, &mut rb));
+            assert_eq!((x.obs, x.action, x.phi, x.next_obs), (y.obs, y.action, y.phi, y.next_obs));
+        }
     }
 
     #[test]
     fn a_saved_buffer_loads_identically_partly_full_and_wrapped() {
         let dir = std::env::temp_dir().join(format!("sf-replay-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        for (n, name) in [(7usize, "partial"), (23, "wrapped")] {
+        for (n, name) in [(0usize, "empty"), (7, "partial"), (23, "wrapped")] {
             let r = filled(10, n);
             let p = dir.join(format!("{name}.safetensors"));
             r.save(&p).unwrap();
