@@ -102,8 +102,9 @@ pub fn save(
     for p in old.iter().rev().skip(2) {
         let _ = std::fs::remove_dir_all(p);
     }
-    for p in old.iter().rev().skip(1).take(1) {
-        let _ = std::fs::remove_file(p.join(REPLAY_FILE));
+    // The previous checkpoint's buffer is superseded by the new one's.
+    if let Some(previous) = old.iter().rev().nth(1) {
+        let _ = std::fs::remove_file(previous.join(REPLAY_FILE));
     }
     Ok(dir)
 }

@@ -137,7 +137,7 @@ impl Replay {
         );
         anyhow::ensure!(len <= cap, "{}: {len} transitions exceed the configured replay of {cap}", what());
         let next = match next.as_slice() {
-            [n] if (*n as usize) < cap.max(1) && (len == cap || *n as usize == len) => *n as usize,
+            [n] if (*n as usize) < cap && (len == cap || *n as usize == len) => *n as usize,
             _ => anyhow::bail!("{}: write position {next:?} is inconsistent with {len} of {cap}", what()),
         };
         Ok(Replay {
@@ -174,8 +174,6 @@ impl Replay {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
-    use rand_chacha::ChaCha8Rng;
 
     fn filled(cap: usize, n: usize) -> Replay {
         let mut r = Replay::new(cap, 3);
@@ -189,11 +187,6 @@ mod tests {
     fn same(a: &Replay, b: &Replay) {
         assert_eq!((a.len, a.next, a.cap, a.features), (b.len, b.next, b.cap, b.features));
         assert_eq!((&a.obs, &a.action, &a.phi, &a.next_obs), (&b.obs, &b.action, &b.phi, &b.next_obs));
-        let (mut ra, mut rb) = (ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(1));
-        if !a.is_empty() {
-            let (x, y) = (a.sample(64, &mut ra), b.sample(64, &mut rb));
-            assert_eq!((x.obs, x.action, x.phi, x.next_obs), (y.obs, y.action, y.phi, y.next_obs));
-        }
     }
 
     #[test]
