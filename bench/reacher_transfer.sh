@@ -4,27 +4,32 @@
 # evaluation into results/reacher-transfer.json and the plots.
 # Usage: bench/reacher_transfer.sh [SEED...]        (default seeds: 0 1 2)
 # A job whose run directory already exists is resumed from its newest checkpoint.
+# Variants (a probe of one hyper-parameter) set CONFIG, RUNS and OUT, for example
+#   CONFIG=configs/reacher-upd2.toml RUNS=runs-upd2 OUT=results/upd2 bench/reacher_transfer.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds=("$@")
 [ ${#seeds[@]} -gt 0 ] || seeds=(0 1 2)
 cargo build --release -p sf-train
 bin=target/release/sf-train
-mkdir -p runs logs
+config=${CONFIG:-configs/reacher.toml}
+runs=${RUNS:-runs}
+out=${OUT:-results}
+mkdir -p "$runs" logs
 {
     for s in "${seeds[@]}"; do
-        echo "train --seed $s --out runs/sfdqn-s$s"
+        echo "train --seed $s --out $runs/sfdqn-s$s"
         for k in 4 5 6 7 8 9 10 11; do
-            echo "dqn --task $k --seed $s --out runs/dqn-t$k-s$s"
+            echo "dqn --task $k --seed $s --out $runs/dqn-t$k-s$s"
         done
     done
 } | xargs -P 2 -I{} sh -c '
     set -- {}
     out=$(echo "{}" | sed -E "s/.*--out ([^ ]+).*/\1/")
-    name=$(basename "$out")
+    name=$(basename "$(dirname "$out")")-$(basename "$out")
     if [ -f "$out/latest" ] && [ "$1" = train ]; then extra=--resume; else extra=; fi
     if [ -f "$out/latest" ] && [ "$1" = dqn ]; then rm -rf "$out"; fi
-    '"$bin"' reacher {} --config configs/reacher.toml --quiet $extra > "logs/$name.log" 2>&1 \
+    '"$bin"' reacher {} --config '"$config"' --quiet $extra > "logs/$name.log" 2>&1 \
         || echo "FAILED: {}" >> logs/failures.log'
 seed_list=$(IFS=,; echo "${seeds[*]}")
-"$bin" reacher results --runs runs --seeds "$seed_list" --episodes 30 --out results
+"$bin" reacher results --runs "$runs" --seeds "$seed_list" --episodes 30 --out "$out"
