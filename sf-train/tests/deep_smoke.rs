@@ -7,7 +7,8 @@ use std::process::Command;
 
 use sf_train::deep::checkpoint::{read_meta, resolve, REPLAY_FILE};
 use sf_train::deep::config::{ConfigError, TrainConfig};
-use sf_train::deep::sfdqn::{Objective, Trainer};
+use sf_train::deep::results::collect;
+use sf_train::deep::sfdqn::{one_hot, Objective, Trainer};
 
 fn tiny() -> TrainConfig {
     TrainConfig {
@@ -108,6 +109,35 @@ fn dqn_baseline_trains_on_one_task() {
             .unwrap();
     let meta = read_meta(&t.train(None, |_| {}).unwrap()).unwrap();
     assert_eq!((meta.kind.as_str(), meta.shape.policies, meta.shape.features), ("dqn", 1, 1));
+}
+
+#[test]
+fn results_take_only_finished_runs() {
+    let runs = run_dir("results");
+    let cfg = TrainConfig { steps_per_task: 300, ..tiny() };
+    let mut sf =
+        Trainer::new(cfg.clone(), Objective::train_targets(), &runs.join("sfdqn-s0"), "test".into()).unwrap();
+    sf.train(Some(600), |_| {}).unwrap();
+    let err = collect(&runs, &[0], 1).unwrap_err().to_string();
+    assert!(err.contains("sfdqn-s0 stopped at step 600 of 1200"), "{err}");
+    sf.train(None, |_| {}).unwrap();
+    let err = collect(&runs, &[0], 1).unwrap_err().to_string();
+    assert!(err.contains("dqn-t4-s0"), "a missing baseline must be named: {err}");
+    let dqn = |k: usize, stop: Option<usize>| {
+        let dir = runs.join(format!("dqn-t{k}-s0"));
+        Trainer::new(cfg.clone(), Objective::Dqn(one_hot(k)), &dir, "test".into())
+            .unwrap()
+            .train(stop, |_| {})
+            .unwrap();
+    };
+    for k in 4..12 {
+        dqn(k, if k == 9 { Some(150) } else { None });
+    }
+    let err = collect(&runs, &[0], 1).unwrap_err().to_string();
+    assert!(err.contains("dqn-t9-s0 stopped at step 150 of 300"), "{err}");
+    dqn(9, None);
+    let table = collect(&runs, &[0], 1).unwrap();
+    assert_eq!(table.rows.iter().map(|r| r.target).collect::<Vec<_>>(), (4..12).collect::<Vec<_>>());
 }
 
 #[test]

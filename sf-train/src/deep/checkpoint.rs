@@ -66,6 +66,13 @@ pub struct Meta {
     pub command: String,
 }
 
+impl Meta {
+    /// Environment steps of the whole run: `steps_per_task` for each policy (one for DQN).
+    pub fn total_steps(&self) -> usize {
+        self.tasks.len() * self.config.steps_per_task
+    }
+}
+
 /// Writes a checkpoint (with the replay buffer) atomically and points `latest` at it.
 pub fn save(
     run: &Path,

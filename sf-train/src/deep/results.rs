@@ -23,6 +23,20 @@ pub fn load_policy(path: &Path) -> anyhow::Result<(SfPolicy, super::checkpoint::
     Ok((SfPolicy::from_vars(&vars, &meta.shape)?, meta))
 }
 
+/// [`load_policy`] for a run that must have finished: the table compares final policies, and a
+/// run still training (or stopped early) would enter it silently with fewer steps.
+fn load_finished(run: &Path) -> anyhow::Result<(SfPolicy, super::checkpoint::Meta)> {
+    let (policy, meta) = load_policy(run)?;
+    anyhow::ensure!(
+        meta.step >= meta.total_steps(),
+        "{} stopped at step {} of {}: let it finish, or continue it with `--resume`",
+        run.display(),
+        meta.step,
+        meta.total_steps()
+    );
+    Ok((policy, meta))
+}
+
 /// One seed × test task.
 #[derive(Debug, Clone, Serialize)]
 pub struct Row {
@@ -61,12 +75,12 @@ pub struct TransferResults {
     pub sfdqn_wall_seconds: Vec<f64>,
 }
 
-/// Evaluates `runs/sfdqn-s{seed}` and `runs/dqn-t{k}-s{seed}`.
+/// Evaluates `runs/sfdqn-s{seed}` and `runs/dqn-t{k}-s{seed}`, each of which must have finished.
 pub fn collect(runs: &Path, seeds: &[u64], episodes: usize) -> anyhow::Result<TransferResults> {
     let mut rows = Vec::new();
     let mut walls = Vec::new();
     for &seed in seeds {
-        let (policy, meta) = load_policy(&runs.join(format!("sfdqn-s{seed}")))?;
+        let (policy, meta) = load_finished(&runs.join(format!("sfdqn-s{seed}")))?;
         walls.push(meta.wall_seconds);
         let ws: Vec<Vec<f64>> = TEST_TARGETS.iter().map(|&k| one_hot(k)).collect();
         // Episode starts fixed by a seed distinct from training.
@@ -81,7 +95,7 @@ pub fn collect(runs: &Path, seeds: &[u64], episodes: usize) -> anyhow::Result<Tr
             meta.config.epsilon_test,
         );
         for (t, &k) in report.tasks.iter().zip(TEST_TARGETS.iter()) {
-            let (q, qm) = load_policy(&runs.join(format!("dqn-t{k}-s{seed}")))?;
+            let (q, qm) = load_finished(&runs.join(format!("dqn-t{k}-s{seed}")))?;
             let dqn = mean_return(
                 &q,
                 &qm.config.reacher,
