@@ -54,7 +54,8 @@ pub enum ReacherCmd {
         #[arg(long, default_value_t = 200)]
         learn_steps: usize,
     },
-    /// Collect the transfer experiment (bench/reacher_transfer.sh) into results/ and plots.
+    /// Collect the transfer experiment (bench/reacher_transfer.sh) into results/ and plots; every
+    /// run must have finished.
     Results {
         /// Directory holding sfdqn-s{seed} and dqn-t{k}-s{seed}.
         #[arg(long, default_value = "runs")]
