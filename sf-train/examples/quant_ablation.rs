@@ -74,6 +74,22 @@ fn psi_fake(
             0 => rows,
             1 => rows.iter().map(|r| q8(r)).collect(),
             3 => rows.iter().map(|r| qn(r, 12)).collect(),
+            7 => {
+                // One scale per (policy, feature), shared by its 9 action rows: nearly equal rows
+                // then round alike, so their errors cancel in the differences that pick an action.
+                let mut out_rows = rows.clone();
+                for k in 0..12 {
+                    let m = (0..9).flat_map(|a| rows[a * 12 + k].iter()).fold(0.0f64, |m, w| m.max(w.abs()))
+                        / 127.0;
+                    for a in 0..9 {
+                        out_rows[a * 12 + k] = rows[a * 12 + k]
+                            .iter()
+                            .map(|&w| if m > 0.0 { (w / m).round() * m } else { w })
+                            .collect();
+                    }
+                }
+                out_rows
+            }
             4 => rows.iter().map(|r| qn(r, 16)).collect(),
             _ => {
                 // base per feature k = mean over the 9 actions; delta per (a, k)
@@ -118,6 +134,8 @@ fn main() -> anyhow::Result<()> {
         ("w-head-delta-only", false, false, false, 5, 8),
         ("w-head-base-only", false, false, false, 6, 8),
         ("w-head12", false, false, false, 3, 8),
+        ("w-head-group-scale", false, false, false, 7, 8),
+        ("all-group-scale", true, true, true, 7, 8),
         ("w-head16", false, false, false, 4, 8),
         ("16x8-head16", true, true, true, 4, 16),
         ("all", true, true, true, 1, 8),
