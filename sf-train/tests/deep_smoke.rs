@@ -86,6 +86,22 @@ fn resume_continues_from_the_last_checkpoint() {
 }
 
 #[test]
+fn a_resumed_run_reports_only_its_own_steps_and_updates() {
+    let dir = run_dir("resume-cli");
+    let mut t = Trainer::new(tiny(), Objective::train_targets(), &dir, "test".into()).unwrap();
+    t.train(Some(1800), |_| {}).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_sf-train"))
+        .args(["reacher", "train", "--out", dir.to_str().unwrap(), "--resume", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // 600 steps remain, each with one update (the restored buffer is past the warm-up); the
+    // 1 700 updates before the resume are not this run's.
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.starts_with("trained 600 steps, 600 updates in "), "{stdout}");
+}
+
+#[test]
 fn a_nan_loss_stops_training_naming_the_step_and_keeps_the_checkpoint() {
     let dir = run_dir("nan");
     let mut t = Trainer::new(tiny(), Objective::train_targets(), &dir, "test".into()).unwrap();

@@ -43,7 +43,8 @@ fn run_trainer(mut t: Trainer, quiet: bool) -> anyhow::Result<ExitCode> {
     }
     pb.set_position(t.step as u64);
     let started = std::time::Instant::now();
-    let first = t.step;
+    // A resumed run reports what this process did, not the counters it inherited.
+    let (first, first_updates) = (t.step, t.updates);
     let result = t.train(None, |p| {
         if p.step % 100 == 0 || p.step == p.total {
             pb.set_position(p.step as u64);
@@ -54,12 +55,11 @@ fn run_trainer(mut t: Trainer, quiet: bool) -> anyhow::Result<ExitCode> {
     pb.finish_and_clear();
     let dir = result?;
     let secs = started.elapsed().as_secs_f64();
-    let steps = t.step - first;
+    let (steps, updates) = (t.step - first, t.updates - first_updates);
     println!(
-        "trained {steps} steps, {} updates in {secs:.0} s ({:.0} env steps/s, {:.0} updates/s); checkpoint {}",
-        t.updates,
+        "trained {steps} steps, {updates} updates in {secs:.0} s ({:.0} env steps/s, {:.0} updates/s); checkpoint {}",
         steps as f64 / secs,
-        t.updates as f64 / secs,
+        updates as f64 / secs,
         dir.display()
     );
     Ok(ExitCode::SUCCESS)
