@@ -52,9 +52,12 @@ fn psi_fake(
         }
         x = y;
     }
-    let qn = |row: &[f64], bits: i32| -> Vec<f64> {
-        let m = row.iter().map(|w| w.abs()).fold(0.0f64, f64::max) / (2f64.powi(bits - 1) - 1.0);
+    // Round to nearest on the grid of step `m`.
+    let on_grid = |row: &[f64], m: f64| -> Vec<f64> {
         row.iter().map(|&w| if m > 0.0 { (w / m).round() * m } else { w }).collect()
+    };
+    let qn = |row: &[f64], bits: i32| -> Vec<f64> {
+        on_grid(row, row.iter().map(|w| w.abs()).fold(0.0f64, f64::max) / (2f64.powi(bits - 1) - 1.0))
     };
     let q8 = |row: &[f64]| qn(row, 8);
     let exact = |row: &[f64]| row.to_vec();
@@ -75,17 +78,15 @@ fn psi_fake(
             1 => rows.iter().map(|r| q8(r)).collect(),
             3 => rows.iter().map(|r| qn(r, 12)).collect(),
             7 => {
-                // One scale per (policy, feature), shared by its 9 action rows: nearly equal rows
-                // then round alike, so their errors cancel in the differences that pick an action.
+                // One scale per (policy, feature), shared by its 9 action rows, in the hope that
+                // nearly equal rows round alike and their errors cancel in the differences that
+                // pick an action. Measured: worse than per-row scales (see the README).
                 let mut out_rows = rows.clone();
                 for k in 0..12 {
                     let m = (0..9).flat_map(|a| rows[a * 12 + k].iter()).fold(0.0f64, |m, w| m.max(w.abs()))
                         / 127.0;
                     for a in 0..9 {
-                        out_rows[a * 12 + k] = rows[a * 12 + k]
-                            .iter()
-                            .map(|&w| if m > 0.0 { (w / m).round() * m } else { w })
-                            .collect();
+                        out_rows[a * 12 + k] = on_grid(&rows[a * 12 + k], m);
                     }
                 }
                 out_rows
