@@ -22,8 +22,14 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Discount γ.
     pub gamma: f64,
-    /// Adam learning rate.
+    /// Adam learning rate at the start of each task.
     pub lr: f64,
+    /// Learning rate at the end of each task. The rate falls linearly from `lr` to this over
+    /// every task's steps and is back at `lr` when the next task begins, so every policy's SFs
+    /// end on small steps (less target noise in ψ̂, whose action gaps are small). Omitted:
+    /// constant `lr`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lr_final: Option<f64>,
     /// Minibatch size.
     pub batch: usize,
     /// Replay capacity (transitions).
@@ -61,6 +67,7 @@ impl Default for TrainConfig {
             seed: 0,
             gamma: 0.9,
             lr: 1e-3,
+            lr_final: None,
             batch: 32,
             replay: 1_000_000,
             target_sync: 1000,
@@ -137,6 +144,11 @@ impl TrainConfig {
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return Err(format!("lr = {} must be positive", self.lr));
         }
+        if let Some(lr) = self.lr_final {
+            if !(lr.is_finite() && lr > 0.0) {
+                return Err(format!("lr_final = {lr} must be positive"));
+            }
+        }
         for (name, v) in [
             ("batch", self.batch),
             ("replay", self.replay),
@@ -163,5 +175,43 @@ impl TrainConfig {
             return Err(format!("batch = {} exceeds replay = {}", self.batch, self.replay));
         }
         self.reacher.validate()
+    }
+
+    /// The learning rate at environment step `step` (see [`TrainConfig::lr_final`]).
+    pub fn lr_at(&self, step: usize) -> f64 {
+        match self.lr_final {
+            None => self.lr,
+            Some(end) => {
+                let frac = (step % self.steps_per_task) as f64 / self.steps_per_task as f64;
+                self.lr + (end - self.lr) * frac
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_learning_rate_falls_linearly_within_each_task_and_restarts() {
+        let cfg =
+            TrainConfig { lr: 1e-3, lr_final: Some(1e-4), steps_per_task: 100, ..TrainConfig::default() };
+        // Hand-computed: 1e-3 + (1e-4 − 1e-3)·(step mod 100)/100.
+        for (step, want) in [(0, 1e-3), (50, 5.5e-4), (99, 1.09e-4), (100, 1e-3), (375, 3.25e-4)] {
+            assert!((cfg.lr_at(step) - want).abs() < 1e-15, "step {step}: {} ≠ {want}", cfg.lr_at(step));
+        }
+        let constant = TrainConfig { lr: 2e-3, ..TrainConfig::default() };
+        assert_eq!(constant.lr_at(12_345), 2e-3);
+    }
+
+    #[test]
+    fn lr_final_is_optional_and_checked() {
+        let shipped = include_str!("../../../configs/reacher.toml");
+        assert_eq!(TrainConfig::from_toml(shipped).unwrap().lr_final, None);
+        let decay = include_str!("../../../configs/reacher-lrdecay.toml");
+        assert_eq!(TrainConfig::from_toml(decay).unwrap().lr_final, Some(1e-4));
+        let err = TrainConfig::from_toml(&format!("{shipped}lr_final = -1.0")).unwrap_err().to_string();
+        assert!(err.contains("lr_final = -1 must be positive"), "{err}");
     }
 }

@@ -287,6 +287,7 @@ impl Trainer {
         if !value.is_finite() {
             return Err(self.non_finite("loss").into());
         }
+        self.opt.set_learning_rate(self.cfg.lr_at(self.step));
         self.opt.backward_step(&loss)?;
         self.updates += 1;
         if self.updates % self.cfg.target_sync == 0 {

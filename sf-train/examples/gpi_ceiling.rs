@@ -1,0 +1,234 @@
+//! How much of the SF-DQN transfer gap is the SF approximation, and how much is GPI itself?
+//!
+//! Replaces every learned `ψ̂_j(s,a)ᵀw` by the exact discounted value of source policy π_j
+//! (greedy on its own training task, as the SF targets define it), measured by rolling the
+//! deterministic simulator forward from the current state: one step of `a`, then π_j for
+//! `horizon` more steps. GPI over those Monte-Carlo values is GPI with ε = 0 in the bound, the
+//! best that *any* SF approximation of these 4 source policies can do. Episodes start from the
+//! same states, with the same ε-greedy stream, as `reacher results`, so the learned-GPI column
+//! equals `results/reacher-transfer.json`, and both are normalized by its DQN and random returns.
+//!
+//! `cargo run --release -p sf-train --example gpi_ceiling -- [RUNS] [EPISODES] [HORIZON] [SEEDS]`
+//! (defaults `runs 30 60 0,1,2`; about 25 min on 2 cores).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sf_train::deep::eval::eval_seed;
+use sf_train::deep::policy::{gpi_argmax, DenseF32, SfPolicy};
+use sf_train::deep::results::load_policy;
+use sf_train::deep::sfdqn::one_hot;
+use sf_train::env::Env;
+use sf_train::reacher::config::{ACTIONS, FEATURES, TEST_TARGETS};
+use sf_train::reacher::env::{Observation, Reacher};
+
+/// `ψ̂_j(s, ·)`, flat `[action][feature]`: one policy's head only (rollouts need no other).
+fn psi_one(p: &SfPolicy, j: usize, obs: &Observation) -> Vec<f32> {
+    let trunk = &p.trunks[if p.trunks.len() == 1 { 0 } else { j }];
+    let mut h: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+    let mut y = Vec::new();
+    for layer in trunk {
+        layer.apply(&h, true, &mut y);
+        std::mem::swap(&mut h, &mut y);
+    }
+    let head: &DenseF32 = &p.heads[j];
+    head.apply(&h, false, &mut y);
+    y
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Exact `Q^{π_j}(s, a)` on task `w` (to `γ^(horizon+1)`): step `a`, then follow π_j greedily.
+#[allow(clippy::too_many_arguments)]
+fn q_rollout(
+    p: &SfPolicy,
+    sim: &mut Reacher,
+    state: [f64; 4],
+    a: usize,
+    j: usize,
+    wj: &[f64],
+    w: &[f64],
+    gamma: f64,
+    horizon: usize,
+) -> f64 {
+    sim.set_state(state);
+    let mut phi = [0.0; FEATURES];
+    let (mut obs, _) = sim.step(a, &mut phi);
+    let mut q = dot(&phi, w);
+    let mut disc = gamma;
+    for _ in 0..horizon {
+        let psi = psi_one(p, j, &obs);
+        let act = gpi_argmax(&psi, ACTIONS, FEATURES, wj, 0..1).1;
+        obs = sim.step(act, &mut phi).0;
+        q += disc * dot(&phi, w);
+        disc *= gamma;
+    }
+    q
+}
+
+/// Mean return of learned GPI and of Monte-Carlo ("exact-SF") GPI over the same episodes.
+#[allow(clippy::too_many_arguments)]
+fn task_returns(
+    p: &SfPolicy,
+    tasks: &[Vec<f64>],
+    cfg: &sf_train::reacher::config::ReacherConfig,
+    w: &[f64],
+    episodes: usize,
+    seed: u64,
+    epsilon: f64,
+    gamma: f64,
+    horizon: usize,
+) -> (f64, f64) {
+    let mut env = Reacher::new(cfg.clone()).unwrap();
+    let mut sim = Reacher::new(cfg.clone()).unwrap();
+    let (mut learned, mut exact) = (0.0, 0.0);
+    for k in 0..episodes {
+        let s = eval_seed(seed, k);
+        for oracle in [false, true] {
+            // The same ε stream as `deep::eval::episode_return`.
+            let mut rng = ChaCha8Rng::seed_from_u64(s ^ 0xACE);
+            let mut obs = env.reset(s);
+            let mut phi = [0.0; FEATURES];
+            let mut ret = 0.0;
+            loop {
+                let a = if rng.random::<f64>() < epsilon {
+                    rng.random_range(0..ACTIONS)
+                } else if oracle {
+                    let state = env.state();
+                    let mut best = (0, f64::NEG_INFINITY);
+                    for a in 0..ACTIONS {
+                        for (j, wj) in tasks.iter().enumerate() {
+                            let q = q_rollout(p, &mut sim, state, a, j, wj, w, gamma, horizon);
+                            if q > best.1 {
+                                best = (a, q);
+                            }
+                        }
+                    }
+                    best.0
+                } else {
+                    gpi_argmax(&p.psi(&obs), ACTIONS, FEATURES, w, 0..tasks.len()).1
+                };
+                let (next, done) = env.step(a, &mut phi);
+                ret += dot(&phi, w);
+                if done {
+                    break;
+                }
+                obs = next;
+            }
+            if oracle {
+                exact += ret;
+            } else {
+                learned += ret;
+            }
+        }
+    }
+    (learned / episodes as f64, exact / episodes as f64)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let runs = args.get(1).map_or("runs", String::as_str).to_string();
+    let episodes: usize = args.get(2).map_or(30, |s| s.parse().expect("EPISODES"));
+    let horizon: usize = args.get(3).map_or(60, |s| s.parse().expect("HORIZON"));
+    let seeds: Vec<u64> =
+        args.get(4).map_or("0,1,2", String::as_str).split(',').map(|s| s.parse().expect("SEEDS")).collect();
+    let results: serde_json::Value =
+        serde_json::from_reader(std::fs::File::open("results/reacher-transfer.json").unwrap()).unwrap();
+    let rows = results["rows"].as_array().unwrap().clone();
+    let jobs: Vec<(u64, usize)> =
+        seeds.iter().flat_map(|&s| TEST_TARGETS.iter().map(move |&k| (s, k))).collect();
+    let next = AtomicUsize::new(0);
+    let out = Mutex::new(Vec::new());
+    let policies: Vec<_> =
+        seeds.iter().map(|s| load_policy(&Path::new(&runs).join(format!("sfdqn-s{s}"))).unwrap()).collect();
+    let t0 = std::time::Instant::now();
+    std::thread::scope(|scope| {
+        for _ in 0..2 {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&(seed, k)) = jobs.get(i) else { break };
+                let (p, meta) = &policies[seeds.iter().position(|&s| s == seed).unwrap()];
+                let (learned, exact) = task_returns(
+                    p,
+                    &meta.tasks,
+                    &meta.config.reacher,
+                    &one_hot(k),
+                    episodes,
+                    1000 + seed,
+                    meta.config.epsilon_test,
+                    meta.config.gamma,
+                    horizon,
+                );
+                eprintln!(
+                    "seed {seed} target {k}: learned {learned:.2}, exact-SF {exact:.2} ({:.0} s)",
+                    t0.elapsed().as_secs_f64()
+                );
+                out.lock().unwrap().push((seed, k, learned, exact));
+            });
+        }
+    });
+    let mut out = out.into_inner().unwrap();
+    out.sort_by_key(|r| (r.0, r.1));
+    println!("| seed | target | learned GPI | exact-SF GPI | DQN | random | normalized learned | normalized exact-SF |");
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|");
+    let mut per_seed: Vec<SeedScores> =
+        seeds.iter().map(|&seed| SeedScores { seed, learned: vec![], exact: vec![] }).collect();
+    for (seed, k, learned, exact) in out {
+        let row = rows
+            .iter()
+            .find(|r| r["seed"].as_u64() == Some(seed) && r["target"].as_u64() == Some(k as u64))
+            .expect("results/reacher-transfer.json lacks this seed and target");
+        let (dqn, random) = (row["dqn"].as_f64().unwrap(), row["random"].as_f64().unwrap());
+        let norm = |x: f64| (x - random) / (dqn - random);
+        println!(
+            "| {seed} | {k} | {learned:.2} | {exact:.2} | {dqn:.2} | {random:.2} | {:.3} | {:.3} |",
+            norm(learned),
+            norm(exact)
+        );
+        let e = per_seed.iter_mut().find(|e| e.seed == seed).unwrap();
+        e.learned.push(norm(learned));
+        e.exact.push(norm(exact));
+    }
+    let (ml, sl) = mean_std(&per_seed.iter().map(|e| mean(&e.learned)).collect::<Vec<_>>());
+    let (me, se) = mean_std(&per_seed.iter().map(|e| mean(&e.exact)).collect::<Vec<_>>());
+    println!(
+        "\nMean normalized return over seeds: learned GPI {ml:.3} ± {sl:.3}, exact-SF GPI {me:.3} ± {se:.3}."
+    );
+    for e in &per_seed {
+        // TEST_TARGETS lists the 4 axis targets, then the 4 diagonal ones.
+        println!(
+            "seed {}: axis targets learned {:.3}, exact-SF {:.3}; diagonal learned {:.3}, exact-SF {:.3}",
+            e.seed,
+            mean(&e.learned[..4]),
+            mean(&e.exact[..4]),
+            mean(&e.learned[4..]),
+            mean(&e.exact[4..])
+        );
+    }
+    println!(
+        "({episodes} episodes per task, rollout horizon {horizon}, {:.0} s)",
+        t0.elapsed().as_secs_f64()
+    );
+}
+
+/// One seed's normalized returns, in `TEST_TARGETS` order.
+struct SeedScores {
+    seed: u64,
+    learned: Vec<f64>,
+    exact: Vec<f64>,
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+/// Mean and sample standard deviation.
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let m = mean(v);
+    (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() as f64 - 1.0).max(1.0)).sqrt())
+}
