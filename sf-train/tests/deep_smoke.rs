@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use sf_train::deep::checkpoint::{read_meta, resolve, REPLAY_FILE};
-use sf_train::deep::config::{ConfigError, TrainConfig};
-use sf_train::deep::results::collect;
+use sf_train::deep::config::{ConfigError, Head, TrainConfig};
+use sf_train::deep::results::{collect, load_policy};
 use sf_train::deep::sfdqn::{one_hot, Objective, Trainer};
 
 fn tiny() -> TrainConfig {
@@ -43,6 +43,26 @@ fn the_loss_falls_and_checkpoints_hold_the_curve() {
     assert!(task0.last().unwrap() < task0.first().unwrap(), "task-0 loss did not fall: {task0:?}");
     assert!(ckpt.join("online.safetensors").exists() && ckpt.join("target.safetensors").exists());
     assert_eq!(resolve(&dir).unwrap(), ckpt);
+}
+
+#[test]
+fn dueling_heads_train_and_load_as_the_same_function() {
+    let dir = run_dir("dueling");
+    let cfg = TrainConfig { head: Head::Dueling, lr_final: Some(1e-4), ..tiny() };
+    let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+    let ckpt = t.train(None, |_| {}).unwrap();
+    let meta = read_meta(&ckpt).unwrap();
+    assert_eq!(meta.shape.head, Head::Dueling);
+    let task0: Vec<f64> = meta.history.iter().filter(|h| h.task == 0).map(|h| h.loss).collect();
+    assert!(task0.last().unwrap() < task0.first().unwrap(), "task-0 loss did not fall: {task0:?}");
+    // The checkpoint holds the value parts too: loaded, it is the trainer's network (the fold
+    // itself is checked against candle's forward in `deep::policy`'s unit test).
+    let (policy, _) = load_policy(&dir).unwrap();
+    assert_eq!(
+        policy.psi(&[1.0, 0.0, 0.5, 0.5, 0.1, -0.2]),
+        t.policy().unwrap().psi(&[1.0, 0.0, 0.5, 0.5, 0.1, -0.2])
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

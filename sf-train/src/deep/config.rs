@@ -14,6 +14,20 @@ pub enum Layout {
     PerPolicy,
 }
 
+/// How each policy's head produces `ψ̂(s, ·)`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Head {
+    /// One linear layer of A×d outputs.
+    #[default]
+    Plain,
+    /// Dueling (Wang et al. 2016): `ψ̂(s,a) = V(s) + A(s,a) − mean_a' A(s,a')`, a value part of d
+    /// outputs that every sample trains, whatever its action, and an action part. Both are
+    /// linear in the trunk's output, so a trained dueling head folds into an exactly equivalent
+    /// plain head: the exported model and the MCU cost are unchanged.
+    Dueling,
+}
+
 /// Hyper-parameters of SF-DQN (and of the DQN baseline, which uses the same budget and width).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -50,6 +64,9 @@ pub struct TrainConfig {
     pub hidden: Vec<usize>,
     /// Shared or per-policy trunk.
     pub layout: Layout,
+    /// Plain or dueling heads (training only; both export as plain heads). Omitted: plain.
+    #[serde(default, skip_serializing_if = "is_plain")]
+    pub head: Head,
     /// Evaluate every this many environment steps.
     pub eval_every: usize,
     /// Episodes per evaluation.
@@ -59,6 +76,10 @@ pub struct TrainConfig {
     /// The environment.
     #[serde(default)]
     pub reacher: ReacherConfig,
+}
+
+fn is_plain(h: &Head) -> bool {
+    *h == Head::Plain
 }
 
 impl Default for TrainConfig {
@@ -78,6 +99,7 @@ impl Default for TrainConfig {
             updates_per_step: 1,
             hidden: vec![64, 64],
             layout: Layout::Shared,
+            head: Head::Plain,
             eval_every: 10_000,
             eval_episodes: 8,
             checkpoint_every: 10_000,

@@ -4,7 +4,7 @@
 use candle_core::{DType, Device, Module, Result, Tensor};
 use candle_nn::{linear, Linear, VarBuilder, VarMap};
 
-use super::config::Layout;
+use super::config::{Head, Layout};
 
 /// Shapes of an SF network.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -21,6 +21,9 @@ pub struct NetShape {
     pub features: usize,
     /// Shared or per-policy trunk.
     pub layout: Layout,
+    /// Plain or dueling heads (checkpoints written before heads had a choice are plain).
+    #[serde(default)]
+    pub head: Head,
 }
 
 impl NetShape {
@@ -33,12 +36,14 @@ impl NetShape {
     }
 }
 
-/// The network; its variables live in a [`VarMap`] named `trunk{t}.{l}` and `head{j}`.
+/// The network; its variables live in a [`VarMap`] named `trunk{t}.{l}`, `head{j}` and, for
+/// dueling heads, `value{j}`.
 pub struct SfNet {
     /// Its shape.
     pub shape: NetShape,
     trunks: Vec<Vec<Linear>>,
     heads: Vec<Linear>,
+    values: Vec<Linear>,
 }
 
 impl SfNet {
@@ -59,7 +64,13 @@ impl SfNet {
         let heads = (0..shape.policies)
             .map(|j| linear(h, shape.actions * shape.features, vb.pp(format!("head{j}"))))
             .collect::<Result<_>>()?;
-        Ok(SfNet { shape, trunks, heads })
+        let values = match shape.head {
+            Head::Plain => Vec::new(),
+            Head::Dueling => (0..shape.policies)
+                .map(|j| linear(h, shape.features, vb.pp(format!("value{j}"))))
+                .collect::<Result<_>>()?,
+        };
+        Ok(SfNet { shape, trunks, heads, values })
     }
 
     fn trunk(&self, t: usize, x: &Tensor) -> Result<Tensor> {
@@ -75,12 +86,26 @@ impl SfNet {
             Layout::PerPolicy => None,
         };
         let outs = (0..s.policies)
-            .map(|j| match &shared {
-                Some(h) => self.heads[j].forward(h),
-                None => self.heads[j].forward(&self.trunk(j, obs)?),
+            .map(|j| {
+                let own;
+                let h = match &shared {
+                    Some(h) => h,
+                    None => {
+                        own = self.trunk(j, obs)?;
+                        &own
+                    }
+                };
+                let adv = self.heads[j].forward(h)?.reshape((b, s.actions, s.features))?;
+                match self.values.get(j) {
+                    None => Ok(adv),
+                    Some(v) => {
+                        let v = v.forward(h)?.reshape((b, 1, s.features))?;
+                        adv.broadcast_sub(&adv.mean_keepdim(1)?)?.broadcast_add(&v)
+                    }
+                }
             })
             .collect::<Result<Vec<_>>>()?;
-        Tensor::stack(&outs, 1)?.reshape((b, s.policies, s.actions, s.features))
+        Tensor::stack(&outs, 1)
     }
 }
 

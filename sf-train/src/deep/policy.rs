@@ -3,7 +3,7 @@
 
 use candle_nn::VarMap;
 
-use super::config::Layout;
+use super::config::{Head, Layout};
 use super::net::NetShape;
 
 /// One dense layer, `y = W x + b`, `W` row-major `[out][in]`.
@@ -48,15 +48,43 @@ fn dense(vars: &VarMap, name: &str) -> anyhow::Result<DenseF32> {
     Ok(DenseF32 { w: w.as_tensor().flatten_all()?.to_vec1()?, b: b.as_tensor().to_vec1()?, cols })
 }
 
+/// The plain head equal to a dueling one: row `(a, k)` is `A[a,k] − mean_a' A[a',k] + V[k]`, for
+/// the weights and the bias alike (both parts are linear in the trunk's output).
+fn fold_dueling(adv: &DenseF32, value: &DenseF32, actions: usize) -> DenseF32 {
+    let (cols, d) = (adv.cols, value.b.len());
+    let fold = |a_part: &[f32], v_part: &[f32], width: usize| -> Vec<f32> {
+        let mut out = Vec::with_capacity(a_part.len());
+        for a in 0..actions {
+            for k in 0..d {
+                for c in 0..width {
+                    let at = |a: usize| f64::from(a_part[(a * d + k) * width + c]);
+                    let mean = (0..actions).map(at).sum::<f64>() / actions as f64;
+                    out.push((at(a) - mean + f64::from(v_part[k * width + c])) as f32);
+                }
+            }
+        }
+        out
+    };
+    DenseF32 { w: fold(&adv.w, &value.w, cols), b: fold(&adv.b, &value.b, 1), cols }
+}
+
 impl SfPolicy {
-    /// Copies the weights out of a var map.
+    /// Copies the weights out of a var map. Dueling heads are folded into the equivalent plain
+    /// heads (see [`Head::Dueling`]), so the result is always plain.
     pub fn from_vars(vars: &VarMap, shape: &NetShape) -> anyhow::Result<SfPolicy> {
         let trunks = (0..shape.trunks())
             .map(|t| (0..shape.hidden.len()).map(|l| dense(vars, &format!("trunk{t}.{l}"))).collect())
             .collect::<anyhow::Result<_>>()?;
-        let heads =
-            (0..shape.policies).map(|j| dense(vars, &format!("head{j}"))).collect::<anyhow::Result<_>>()?;
-        Ok(SfPolicy { shape: shape.clone(), trunks, heads })
+        let heads = (0..shape.policies)
+            .map(|j| {
+                let adv = dense(vars, &format!("head{j}"))?;
+                Ok(match shape.head {
+                    Head::Plain => adv,
+                    Head::Dueling => fold_dueling(&adv, &dense(vars, &format!("value{j}"))?, shape.actions),
+                })
+            })
+            .collect::<anyhow::Result<_>>()?;
+        Ok(SfPolicy { shape: NetShape { head: Head::Plain, ..shape.clone() }, trunks, heads })
     }
 
     /// Ψ̂(obs) flattened `(j·A + a)·d + k`.
@@ -128,4 +156,49 @@ pub fn gpi_argmax(
         }
     }
     best
+}
+
+#[cfg(test)]
+mod tests {
+    use candle_core::{Device, Tensor};
+
+    use super::*;
+    use crate::deep::net::{seeded_init, SfNet};
+
+    /// The folded plain heads compute what candle's dueling forward computes.
+    #[test]
+    fn a_folded_dueling_head_equals_the_dueling_network() {
+        for (head, layout) in [
+            (Head::Dueling, Layout::Shared),
+            (Head::Dueling, Layout::PerPolicy),
+            (Head::Plain, Layout::Shared),
+        ] {
+            let shape = NetShape {
+                inputs: 6,
+                hidden: vec![8, 8],
+                policies: 3,
+                actions: 9,
+                features: 12,
+                layout,
+                head,
+            };
+            let vars = VarMap::new();
+            let net = SfNet::new(&vars, shape.clone()).unwrap();
+            seeded_init(&vars, 7).unwrap();
+            let policy = SfPolicy::from_vars(&vars, &shape).unwrap();
+            assert_eq!(policy.shape.head, Head::Plain);
+            for i in 0..5 {
+                let obs: Vec<f64> = (0..6).map(|k| ((i * 6 + k) as f64 * 0.7).sin() * 2.0).collect();
+                let x =
+                    Tensor::from_vec(obs.iter().map(|&v| v as f32).collect::<Vec<_>>(), (1, 6), &Device::Cpu)
+                        .unwrap();
+                let want: Vec<f32> = net.forward(&x).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+                let got = policy.psi(&obs);
+                assert_eq!(got.len(), want.len());
+                for (g, w) in got.iter().zip(&want) {
+                    assert!((g - w).abs() < 1e-5, "{head:?} {layout:?}: {g} vs {w}");
+                }
+            }
+        }
+    }
 }

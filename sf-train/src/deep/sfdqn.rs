@@ -140,6 +140,7 @@ impl Trainer {
             actions: ACTIONS,
             features,
             layout: cfg.layout,
+            head: cfg.head,
         };
         let online = VarMap::new();
         let net = SfNet::new(&online, shape.clone())?;
