@@ -9,7 +9,11 @@
 //! equals `results/reacher-transfer.json`, and both are normalized by its DQN and random returns.
 //!
 //! `cargo run --release -p sf-train --example gpi_ceiling -- [RUNS] [EPISODES] [HORIZON] [SEEDS]`
-//! (defaults `runs 30 60 0,1,2`; about 25 min on 2 cores).
+//! (defaults `runs 30 60 0,1,2`; about 18 min on 2 cores).
+//!
+//! With `--errors` first, it profiles the SF error instead: along learned-GPI episodes, how far
+//! `ψ̂_j(s,a)ᵀw` is from the exact value, for each source's own greedy action and for the others,
+//! and what the learned decisions lose against exact GPI.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -131,12 +135,22 @@ fn task_returns(
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
+    let mut args: Vec<String> = std::env::args().collect();
+    let errors = args.get(1).is_some_and(|a| a == "--errors");
+    if errors {
+        args.remove(1);
+    }
     let runs = args.get(1).map_or("runs", String::as_str).to_string();
     let episodes: usize = args.get(2).map_or(30, |s| s.parse().expect("EPISODES"));
     let horizon: usize = args.get(3).map_or(60, |s| s.parse().expect("HORIZON"));
     let seeds: Vec<u64> =
         args.get(4).map_or("0,1,2", String::as_str).split(',').map(|s| s.parse().expect("SEEDS")).collect();
+    if errors {
+        for &seed in &seeds {
+            error_profile(&runs, seed, episodes, horizon);
+        }
+        return;
+    }
     let results: serde_json::Value =
         serde_json::from_reader(std::fs::File::open("results/reacher-transfer.json").unwrap()).unwrap();
     let rows = results["rows"].as_array().unwrap().clone();
@@ -231,4 +245,76 @@ fn mean(v: &[f64]) -> f64 {
 fn mean_std(v: &[f64]) -> (f64, f64) {
     let m = mean(v);
     (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() as f64 - 1.0).max(1.0)).sqrt())
+}
+
+/// Sums for one group of test tasks.
+#[derive(Default)]
+struct ErrorSums {
+    own: (f64, f64, usize),
+    other: (f64, f64, usize),
+    regret: f64,
+    differ: usize,
+    decisions: usize,
+}
+
+/// The `--errors` profile of one seed's run (see the module doc).
+fn error_profile(runs: &str, seed: u64, episodes: usize, horizon: usize) {
+    let (p, meta) = load_policy(&Path::new(runs).join(format!("sfdqn-s{seed}"))).unwrap();
+    let cfg = &meta.config;
+    let mut env = Reacher::new(cfg.reacher.clone()).unwrap();
+    let mut sim = Reacher::new(cfg.reacher.clone()).unwrap();
+    let mut groups = [ErrorSums::default(), ErrorSums::default()];
+    for (ti, &k) in TEST_TARGETS.iter().enumerate() {
+        let w = one_hot(k);
+        let g = &mut groups[usize::from(ti >= 4)];
+        for e in 0..episodes {
+            let s = eval_seed(1000 + seed, e);
+            let mut rng = ChaCha8Rng::seed_from_u64(s ^ 0xACE);
+            let mut obs = env.reset(s);
+            let mut phi = [0.0; FEATURES];
+            loop {
+                let a = if rng.random::<f64>() < cfg.epsilon_test {
+                    rng.random_range(0..ACTIONS)
+                } else {
+                    let psi = p.psi(&obs);
+                    let learned = gpi_argmax(&psi, ACTIONS, FEATURES, &w, 0..meta.tasks.len()).1;
+                    let state = env.state();
+                    let mut exact = [f64::NEG_INFINITY; ACTIONS];
+                    for (j, wj) in meta.tasks.iter().enumerate() {
+                        let own = gpi_argmax(&psi, ACTIONS, FEATURES, wj, j..j + 1).1;
+                        for (a, best) in exact.iter_mut().enumerate() {
+                            let q = q_rollout(&p, &mut sim, state, a, j, wj, &w, cfg.gamma, horizon);
+                            *best = best.max(q);
+                            let row = &psi[(j * ACTIONS + a) * FEATURES..][..FEATURES];
+                            let err = row.iter().zip(&w).map(|(x, y)| f64::from(*x) * y).sum::<f64>() - q;
+                            let sum = if a == own { &mut g.own } else { &mut g.other };
+                            *sum = (sum.0 + err, sum.1 + err.abs(), sum.2 + 1);
+                        }
+                    }
+                    let top = exact.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                    g.regret += top - exact[learned];
+                    g.differ += usize::from(exact[learned] < top);
+                    g.decisions += 1;
+                    learned
+                };
+                let (next, done) = env.step(a, &mut phi);
+                if done {
+                    break;
+                }
+                obs = next;
+            }
+        }
+    }
+    for (name, g) in ["axis targets 4-7", "diagonal targets 8-11"].iter().zip(&groups) {
+        let m = |s: (f64, f64, usize)| (s.0 / s.2 as f64, s.1 / s.2 as f64);
+        let ((bo, ao), (bx, ax)) = (m(g.own), m(g.other));
+        println!(
+            "seed {seed}, {name}: ψ̂ᵀw − Q, source's own action: bias {bo:+.4}, mean |err| {ao:.4}; other actions: \
+             bias {bx:+.4}, mean |err| {ax:.4}; learned GPI picks a worse action than exact GPI in {:.1} % \
+             of {} decisions, losing {:.4} of Q each on average",
+            100.0 * g.differ as f64 / g.decisions as f64,
+            g.decisions,
+            g.regret / g.decisions as f64
+        );
+    }
 }
