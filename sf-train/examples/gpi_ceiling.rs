@@ -19,9 +19,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use sf_train::deep::eval::eval_seed;
+use sf_train::deep::eval::{episode_return, eval_seed};
 use sf_train::deep::policy::{gpi_argmax, DenseF32, SfPolicy};
 use sf_train::deep::results::load_policy;
 use sf_train::deep::sfdqn::one_hot;
@@ -90,46 +88,26 @@ fn task_returns(
 ) -> (f64, f64) {
     let mut env = Reacher::new(cfg.clone()).unwrap();
     let mut sim = Reacher::new(cfg.clone()).unwrap();
-    let (mut learned, mut exact) = (0.0, 0.0);
-    for k in 0..episodes {
-        let s = eval_seed(seed, k);
-        for oracle in [false, true] {
-            // The same ε stream as `deep::eval::episode_return`.
-            let mut rng = ChaCha8Rng::seed_from_u64(s ^ 0xACE);
-            let mut obs = env.reset(s);
-            let mut phi = [0.0; FEATURES];
-            let mut ret = 0.0;
-            loop {
-                let a = if rng.random::<f64>() < epsilon {
-                    rng.random_range(0..ACTIONS)
-                } else if oracle {
-                    let state = env.state();
-                    let mut best = (0, f64::NEG_INFINITY);
-                    for a in 0..ACTIONS {
-                        for (j, wj) in tasks.iter().enumerate() {
-                            let q = q_rollout(p, &mut sim, state, a, j, wj, w, gamma, horizon);
-                            if q > best.1 {
-                                best = (a, q);
-                            }
-                        }
-                    }
-                    best.0
-                } else {
-                    gpi_argmax(&p.psi(&obs), ACTIONS, FEATURES, w, 0..tasks.len()).1
-                };
-                let (next, done) = env.step(a, &mut phi);
-                ret += dot(&phi, w);
-                if done {
-                    break;
+    let mut learned_gpi = |psi: &[f32], _: &Reacher| gpi_argmax(psi, ACTIONS, FEATURES, w, 0..tasks.len()).1;
+    let mut exact_gpi = |_: &[f32], env: &Reacher| {
+        let state = env.state();
+        let mut best = (0, f64::NEG_INFINITY);
+        for a in 0..ACTIONS {
+            for (j, wj) in tasks.iter().enumerate() {
+                let q = q_rollout(p, &mut sim, state, a, j, wj, w, gamma, horizon);
+                if q > best.1 {
+                    best = (a, q);
                 }
-                obs = next;
-            }
-            if oracle {
-                exact += ret;
-            } else {
-                learned += ret;
             }
         }
+        best.0
+    };
+    let (mut learned, mut exact) = (0.0, 0.0);
+    for k in 0..episodes {
+        // The same episode starts and ε stream as `reacher results`.
+        let s = eval_seed(seed, k);
+        learned += episode_return(p, &mut env, w, s, epsilon, &mut learned_gpi);
+        exact += episode_return(p, &mut env, w, s, epsilon, &mut exact_gpi);
     }
     (learned / episodes as f64, exact / episodes as f64)
 }
@@ -267,42 +245,29 @@ fn error_profile(runs: &str, seed: u64, episodes: usize, horizon: usize) {
     for (ti, &k) in TEST_TARGETS.iter().enumerate() {
         let w = one_hot(k);
         let g = &mut groups[usize::from(ti >= 4)];
-        for e in 0..episodes {
-            let s = eval_seed(1000 + seed, e);
-            let mut rng = ChaCha8Rng::seed_from_u64(s ^ 0xACE);
-            let mut obs = env.reset(s);
-            let mut phi = [0.0; FEATURES];
-            loop {
-                let a = if rng.random::<f64>() < cfg.epsilon_test {
-                    rng.random_range(0..ACTIONS)
-                } else {
-                    let psi = p.psi(&obs);
-                    let learned = gpi_argmax(&psi, ACTIONS, FEATURES, &w, 0..meta.tasks.len()).1;
-                    let state = env.state();
-                    let mut exact = [f64::NEG_INFINITY; ACTIONS];
-                    for (j, wj) in meta.tasks.iter().enumerate() {
-                        let own = gpi_argmax(&psi, ACTIONS, FEATURES, wj, j..j + 1).1;
-                        for (a, best) in exact.iter_mut().enumerate() {
-                            let q = q_rollout(&p, &mut sim, state, a, j, wj, &w, cfg.gamma, horizon);
-                            *best = best.max(q);
-                            let row = &psi[(j * ACTIONS + a) * FEATURES..][..FEATURES];
-                            let err = row.iter().zip(&w).map(|(x, y)| f64::from(*x) * y).sum::<f64>() - q;
-                            let sum = if a == own { &mut g.own } else { &mut g.other };
-                            *sum = (sum.0 + err, sum.1 + err.abs(), sum.2 + 1);
-                        }
-                    }
-                    let top = exact.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                    g.regret += top - exact[learned];
-                    g.differ += usize::from(exact[learned] < top);
-                    g.decisions += 1;
-                    learned
-                };
-                let (next, done) = env.step(a, &mut phi);
-                if done {
-                    break;
+        let mut profile = |psi: &[f32], env: &Reacher| {
+            let learned = gpi_argmax(psi, ACTIONS, FEATURES, &w, 0..meta.tasks.len()).1;
+            let state = env.state();
+            let mut exact = [f64::NEG_INFINITY; ACTIONS];
+            for (j, wj) in meta.tasks.iter().enumerate() {
+                let own = gpi_argmax(psi, ACTIONS, FEATURES, wj, j..j + 1).1;
+                for (a, best) in exact.iter_mut().enumerate() {
+                    let q = q_rollout(&p, &mut sim, state, a, j, wj, &w, cfg.gamma, horizon);
+                    *best = best.max(q);
+                    let row = &psi[(j * ACTIONS + a) * FEATURES..][..FEATURES];
+                    let err = dot(&row.iter().map(|&x| f64::from(x)).collect::<Vec<_>>(), &w) - q;
+                    let sum = if a == own { &mut g.own } else { &mut g.other };
+                    *sum = (sum.0 + err, sum.1 + err.abs(), sum.2 + 1);
                 }
-                obs = next;
             }
+            let top = exact.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            g.regret += top - exact[learned];
+            g.differ += usize::from(exact[learned] < top);
+            g.decisions += 1;
+            learned
+        };
+        for e in 0..episodes {
+            episode_return(&p, &mut env, &w, eval_seed(1000 + seed, e), cfg.epsilon_test, &mut profile);
         }
     }
     for (name, g) in ["axis targets 4-7", "diagonal targets 8-11"].iter().zip(&groups) {

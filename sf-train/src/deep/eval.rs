@@ -15,15 +15,15 @@ pub fn eval_seed(seed: u64, k: usize) -> u64 {
     0xE7A1_0000_0000_0000 ^ (seed << 20) ^ k as u64
 }
 
-/// Undiscounted return `Σ_t φ_tᵀ w` of one episode, acting by `choose(Ψ̂(s))` with probability
-/// 1 − ε and uniformly otherwise.
+/// Undiscounted return `Σ_t φ_tᵀ w` of one episode, acting by `choose(Ψ̂(s), env)` with
+/// probability 1 − ε and uniformly otherwise (`env` lets a chooser read the raw state).
 pub fn episode_return(
     policy: &SfPolicy,
     env: &mut Reacher,
     w: &[f64],
     seed: u64,
     epsilon: f64,
-    choose: &mut dyn FnMut(&[f32]) -> usize,
+    choose: &mut dyn FnMut(&[f32], &Reacher) -> usize,
 ) -> f64 {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xACE);
     let mut obs = env.reset(seed);
@@ -33,7 +33,7 @@ pub fn episode_return(
         let a = if rng.random::<f64>() < epsilon {
             rng.random_range(0..ACTIONS)
         } else {
-            choose(&policy.psi(&obs))
+            choose(&policy.psi(&obs), env)
         };
         let (next, done) = env.step(a, &mut phi);
         ret += phi.iter().zip(w).map(|(p, w)| p * w).sum::<f64>();
@@ -56,7 +56,7 @@ pub fn mean_return(
 ) -> f64 {
     let Ok(mut env) = Reacher::new(cfg.clone()) else { return f64::NAN };
     (0..episodes)
-        .map(|k| episode_return(policy, &mut env, w, eval_seed(seed, k), epsilon, &mut choose))
+        .map(|k| episode_return(policy, &mut env, w, eval_seed(seed, k), epsilon, &mut |psi, _| choose(psi)))
         .sum::<f64>()
         / episodes as f64
 }

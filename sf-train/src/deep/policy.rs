@@ -53,17 +53,14 @@ fn dense(vars: &VarMap, name: &str) -> anyhow::Result<DenseF32> {
 fn fold_dueling(adv: &DenseF32, value: &DenseF32, actions: usize) -> DenseF32 {
     let (cols, d) = (adv.cols, value.b.len());
     let fold = |a_part: &[f32], v_part: &[f32], width: usize| -> Vec<f32> {
-        let mut out = Vec::with_capacity(a_part.len());
-        for a in 0..actions {
-            for k in 0..d {
-                for c in 0..width {
-                    let at = |a: usize| f64::from(a_part[(a * d + k) * width + c]);
-                    let mean = (0..actions).map(at).sum::<f64>() / actions as f64;
-                    out.push((at(a) - mean + f64::from(v_part[k * width + c])) as f32);
-                }
-            }
-        }
-        out
+        let at = |a: usize, i: usize| f64::from(a_part[a * d * width + i]);
+        // offset[k·width + c] = V[k, c] − mean_a A[a, k, c]; row (a, k) is A[a, k] + offset[k].
+        let offset: Vec<f64> = (0..d * width)
+            .map(|i| f64::from(v_part[i]) - (0..actions).map(|a| at(a, i)).sum::<f64>() / actions as f64)
+            .collect();
+        (0..actions)
+            .flat_map(|a| offset.iter().enumerate().map(move |(i, o)| (at(a, i) + o) as f32))
+            .collect()
     };
     DenseF32 { w: fold(&adv.w, &value.w, cols), b: fold(&adv.b, &value.b, 1), cols }
 }
