@@ -20,26 +20,12 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use sf_train::deep::eval::{episode_return, eval_seed};
-use sf_train::deep::policy::{gpi_argmax, DenseF32, SfPolicy};
+use sf_train::deep::policy::{gpi_argmax, q_of, SfPolicy};
 use sf_train::deep::results::load_policy;
 use sf_train::deep::sfdqn::one_hot;
 use sf_train::env::Env;
 use sf_train::reacher::config::{ACTIONS, FEATURES, TEST_TARGETS};
-use sf_train::reacher::env::{Observation, Reacher};
-
-/// `ψ̂_j(s, ·)`, flat `[action][feature]`: one policy's head only (rollouts need no other).
-fn psi_one(p: &SfPolicy, j: usize, obs: &Observation) -> Vec<f32> {
-    let trunk = &p.trunks[if p.trunks.len() == 1 { 0 } else { j }];
-    let mut h: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
-    let mut y = Vec::new();
-    for layer in trunk {
-        layer.apply(&h, true, &mut y);
-        std::mem::swap(&mut h, &mut y);
-    }
-    let head: &DenseF32 = &p.heads[j];
-    head.apply(&h, false, &mut y);
-    y
-}
+use sf_train::reacher::env::Reacher;
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
@@ -64,7 +50,7 @@ fn q_rollout(
     let mut q = dot(&phi, w);
     let mut disc = gamma;
     for _ in 0..horizon {
-        let psi = psi_one(p, j, &obs);
+        let psi = p.psi_of(j, &obs);
         let act = gpi_argmax(&psi, ACTIONS, FEATURES, wj, 0..1).1;
         obs = sim.step(act, &mut phi).0;
         q += disc * dot(&phi, w);
@@ -254,8 +240,7 @@ fn error_profile(runs: &str, seed: u64, episodes: usize, horizon: usize) {
                 for (a, best) in exact.iter_mut().enumerate() {
                     let q = q_rollout(&p, &mut sim, state, a, j, wj, &w, cfg.gamma, horizon);
                     *best = best.max(q);
-                    let row = &psi[(j * ACTIONS + a) * FEATURES..][..FEATURES];
-                    let err = dot(&row.iter().map(|&x| f64::from(x)).collect::<Vec<_>>(), &w) - q;
+                    let err = q_of(psi, ACTIONS, FEATURES, &w, j, a) - q;
                     let sum = if a == own { &mut g.own } else { &mut g.other };
                     *sum = (sum.0 + err, sum.1 + err.abs(), sum.2 + 1);
                 }

@@ -87,17 +87,7 @@ impl SfPolicy {
     /// Ψ̂(obs) flattened `(j·A + a)·d + k`.
     pub fn psi(&self, obs: &[f64]) -> Vec<f32> {
         let x: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
-        let (mut a, mut b) = (Vec::new(), Vec::new());
-        let mut trunk_out = |t: usize| {
-            a.clear();
-            a.extend_from_slice(&x);
-            for layer in &self.trunks[t] {
-                layer.apply(&a, true, &mut b);
-                std::mem::swap(&mut a, &mut b);
-            }
-            a.clone()
-        };
-        let shared = matches!(self.shape.layout, Layout::Shared).then(|| trunk_out(0));
+        let shared = matches!(self.shape.layout, Layout::Shared).then(|| self.trunk_out(0, &x));
         let mut out = Vec::with_capacity(self.shape.policies * self.shape.actions * self.shape.features);
         let mut y = Vec::new();
         for (j, head) in self.heads.iter().enumerate() {
@@ -105,7 +95,7 @@ impl SfPolicy {
             let h: &[f32] = match &shared {
                 Some(h) => h,
                 None => {
-                    own = trunk_out(j);
+                    own = self.trunk_out(j, &x);
                     &own
                 }
             };
@@ -114,10 +104,30 @@ impl SfPolicy {
         }
         out
     }
+
+    /// Policy `j`'s `ψ̂_j(obs, ·)` alone, flattened `a·d + k`: one trunk and one head, for callers
+    /// that follow a single source policy.
+    pub fn psi_of(&self, j: usize, obs: &[f64]) -> Vec<f32> {
+        let x: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
+        let t = if matches!(self.shape.layout, Layout::Shared) { 0 } else { j };
+        let mut y = Vec::new();
+        self.heads[j].apply(&self.trunk_out(t, &x), false, &mut y);
+        y
+    }
+
+    /// Trunk `t`'s output for input `x`.
+    fn trunk_out(&self, t: usize, x: &[f32]) -> Vec<f32> {
+        let (mut a, mut b) = (x.to_vec(), Vec::new());
+        for layer in &self.trunks[t] {
+            layer.apply(&a, true, &mut b);
+            std::mem::swap(&mut a, &mut b);
+        }
+        a
+    }
 }
 
 /// `ψ̂_j(a)ᵀ w` from the flat `[policy][action][feature]` ψ.
-fn q_of(psi: &[f32], actions: usize, features: usize, w: &[f64], j: usize, a: usize) -> f64 {
+pub fn q_of(psi: &[f32], actions: usize, features: usize, w: &[f64], j: usize, a: usize) -> f64 {
     let row = &psi[(j * actions + a) * features..][..features];
     row.iter().zip(w).map(|(p, w)| f64::from(*p) * w).sum()
 }
@@ -192,6 +202,9 @@ mod tests {
                 let want: Vec<f32> = net.forward(&x).unwrap().flatten_all().unwrap().to_vec1().unwrap();
                 let got = policy.psi(&obs);
                 assert_eq!(got.len(), want.len());
+                for (j, slice) in got.chunks_exact(9 * 12).enumerate() {
+                    assert_eq!(policy.psi_of(j, &obs), slice, "psi_of({j}) is psi's slice");
+                }
                 for (g, w) in got.iter().zip(&want) {
                     assert!((g - w).abs() < 1e-5, "{head:?} {layout:?}: {g} vs {w}");
                 }
