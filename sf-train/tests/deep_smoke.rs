@@ -66,6 +66,23 @@ fn dueling_heads_train_and_load_as_the_same_function() {
 }
 
 #[test]
+fn double_targets_train_and_change_the_updates() {
+    let run = |double_target: bool, name: &str| {
+        let cfg = TrainConfig { double_target, steps_per_task: 300, ..tiny() };
+        let dir = run_dir(name);
+        let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+        t.train(Some(600), |_| {}).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        (t.history.clone(), t.policy().unwrap().psi(&[1.0, 0.0, 0.5, 0.5, 0.1, -0.2]))
+    };
+    let (history, psi) = run(true, "double");
+    let task0: Vec<f64> = history.iter().filter(|h| h.task == 0).map(|h| h.loss).collect();
+    assert!(task0.last().unwrap() < task0.first().unwrap(), "task-0 loss did not fall: {task0:?}");
+    // Same seed, same samples: only the bootstrap action differs, so the weights must too.
+    assert_ne!(psi, run(false, "single").1);
+}
+
+#[test]
 fn training_is_repeatable_for_a_seed() {
     let cfg = TrainConfig { steps_per_task: 300, ..tiny() };
     let run = |name: &str| {

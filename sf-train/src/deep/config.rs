@@ -67,6 +67,12 @@ pub struct TrainConfig {
     /// Plain or dueling heads (training only; both export as plain heads). Omitted: plain.
     #[serde(default, skip_serializing_if = "is_plain")]
     pub head: Head,
+    /// Double-DQN targets (van Hasselt et al. 2016): the bootstrap action
+    /// `a'_j = argmax_a ψ̂_j(s', a)ᵀ w_j` is chosen by the online network and its ψ read from the
+    /// target network, so the noise that makes one action look best is not also the value
+    /// bootstrapped from it. Omitted: both from the target network, as SFDQN.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub double_target: bool,
     /// Evaluate every this many environment steps.
     pub eval_every: usize,
     /// Episodes per evaluation.
@@ -100,6 +106,7 @@ impl Default for TrainConfig {
             hidden: vec![64, 64],
             layout: Layout::Shared,
             head: Head::Plain,
+            double_target: false,
             eval_every: 10_000,
             eval_episodes: 8,
             checkpoint_every: 10_000,
@@ -228,11 +235,15 @@ mod tests {
     }
 
     #[test]
-    fn lr_final_is_optional_and_checked() {
+    fn optional_keys_default_off_and_are_checked() {
         let shipped = include_str!("../../../configs/reacher.toml");
         assert_eq!(TrainConfig::from_toml(shipped).unwrap().lr_final, None);
         let decay = include_str!("../../../configs/reacher-lrdecay.toml");
         assert_eq!(TrainConfig::from_toml(decay).unwrap().lr_final, Some(1e-4));
+        let double = include_str!("../../../configs/reacher-dueling-double.toml");
+        let double = TrainConfig::from_toml(double).unwrap();
+        assert!(double.double_target && double.head == Head::Dueling);
+        assert!(!TrainConfig::from_toml(shipped).unwrap().double_target);
         let err = TrainConfig::from_toml(&format!("{shipped}lr_final = -1.0")).unwrap_err().to_string();
         assert!(err.contains("lr_final = -1 must be positive"), "{err}");
     }

@@ -268,13 +268,13 @@ impl Trainer {
         let act =
             Tensor::from_vec(batch.action, (b, 1, 1, 1), &dev)?.broadcast_as((b, p, 1, d))?.contiguous()?;
         let pred = self.net.forward(&obs)?.gather(&act, 2)?.squeeze(2)?;
-        // Target: a'_j = argmax_a ψ⁻_j(s', a)ᵀ w_j, y_j = φ + γ ψ⁻_j(s', a'_j).
+        // Target: y_j = φ + γ ψ⁻_j(s', a'_j), a'_j greedy for w_j (see `bootstrap`).
         let next_psi = self.target_net.forward(&next)?.detach();
+        let select =
+            if self.cfg.double_target { self.net.forward(&next)?.detach() } else { next_psi.clone() };
         let w: Vec<f32> = self.tasks.iter().flatten().map(|&x| x as f32).collect();
         let w = Tensor::from_vec(w, (1, p, 1, d), &dev)?;
-        let greedy = next_psi.broadcast_mul(&w)?.sum_keepdim(3)?.argmax_keepdim(2)?; // [B,P,1,1]
-        let greedy = greedy.broadcast_as((b, p, 1, d))?.contiguous()?;
-        let boot = next_psi.gather(&greedy, 2)?.squeeze(2)?;
+        let boot = bootstrap(&select, &next_psi, &w)?;
         let y = phi.broadcast_add(&(boot * self.cfg.gamma)?)?;
         let active = task + 1;
         let mask: Vec<f32> = (0..p).map(|j| if j < active { 1.0 } else { 0.0 }).collect();
@@ -424,4 +424,36 @@ impl Trainer {
 /// The seed of the episode that starts after `step` environment steps of a run.
 pub fn episode_seed(seed: u64, step: u64) -> u64 {
     seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ step
+}
+
+/// The bootstrapped SFs `ψ_eval[b, j, a'_j]` with `a'_j = argmax_a ψ_select[b, j, a]ᵀ w_j`.
+/// `select` and `eval` are `[B, P, A, d]`, `w` is `[1, P, 1, d]`; the result is `[B, P, d]`.
+/// SFDQN passes the target network's ψ as both; double targets select with the online one.
+fn bootstrap(select: &Tensor, eval: &Tensor, w: &Tensor) -> candle_core::Result<Tensor> {
+    let (b, p, _, d) = eval.dims4()?;
+    let greedy = select.broadcast_mul(w)?.sum_keepdim(3)?.argmax_keepdim(2)?; // [B,P,1,1]
+    let greedy = greedy.broadcast_as((b, p, 1, d))?.contiguous()?;
+    eval.gather(&greedy, 2)?.squeeze(2)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_bootstrap_reads_eval_at_the_action_select_prefers() {
+        let dev = Device::Cpu;
+        // One sample, two policies, three actions, two features; w_0 = [1, 0], w_1 = [0, 1].
+        let w = Tensor::new(&[[[[1f32, 0.]], [[0., 1.]]]], &dev).unwrap();
+        // `select` prefers action 2 for policy 0 (first feature) and action 0 for policy 1.
+        let select =
+            Tensor::new(&[[[[0f32, 5.], [1., 0.], [3., 0.]], [[0., 2.], [9., 1.], [0., 0.]]]], &dev).unwrap();
+        // `eval` alone would prefer action 0 for policy 0 and action 1 for policy 1.
+        let eval =
+            Tensor::new(&[[[[7f32, 1.], [2., 2.], [4., 3.]], [[5., 6.], [1., 8.], [0., 0.]]]], &dev).unwrap();
+        let double = bootstrap(&select, &eval, &w).unwrap().to_vec3::<f32>().unwrap();
+        assert_eq!(double, vec![vec![vec![4., 3.], vec![5., 6.]]]);
+        let single = bootstrap(&eval, &eval, &w).unwrap().to_vec3::<f32>().unwrap();
+        assert_eq!(single, vec![vec![vec![7., 1.], vec![1., 8.]]]);
+    }
 }
