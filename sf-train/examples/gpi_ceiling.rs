@@ -13,7 +13,9 @@
 //!
 //! With `--errors` first, it profiles the SF error instead: along learned-GPI episodes, how far
 //! `ψ̂_j(s,a)ᵀw` is from the exact value, for each source's own greedy action and for the others,
-//! and what the learned decisions lose against exact GPI.
+//! and what the learned decisions lose against exact GPI. It also splits off the part of the
+//! error that varies across one source's actions (`e_a − mean_a e_a`, the part that can reorder
+//! them) and sets it beside how much the exact values themselves vary across those actions.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -216,6 +218,9 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
 struct ErrorSums {
     own: (f64, f64, usize),
     other: (f64, f64, usize),
+    /// Σ|e_a − mean_a e_a| and Σ|Q_a − mean_a Q_a| over (decision, source, action): the part of
+    /// the error that reorders one source's actions, against the true spread it must resolve.
+    spread: (f64, f64, usize),
     regret: f64,
     differ: usize,
     decisions: usize,
@@ -237,12 +242,18 @@ fn error_profile(runs: &str, seed: u64, episodes: usize, horizon: usize) {
             let mut exact = [f64::NEG_INFINITY; ACTIONS];
             for (j, wj) in meta.tasks.iter().enumerate() {
                 let own = gpi_argmax(psi, ACTIONS, FEATURES, wj, j..j + 1).1;
+                let (mut errs, mut qs) = ([0.0; ACTIONS], [0.0; ACTIONS]);
                 for (a, best) in exact.iter_mut().enumerate() {
                     let q = q_rollout(&p, &mut sim, state, a, j, wj, &w, cfg.gamma, horizon);
                     *best = best.max(q);
                     let err = q_of(psi, ACTIONS, FEATURES, &w, j, a) - q;
                     let sum = if a == own { &mut g.own } else { &mut g.other };
                     *sum = (sum.0 + err, sum.1 + err.abs(), sum.2 + 1);
+                    (errs[a], qs[a]) = (err, q);
+                }
+                let (me, mq) = (mean(&errs), mean(&qs));
+                for (e, q) in errs.iter().zip(&qs) {
+                    g.spread = (g.spread.0 + (e - me).abs(), g.spread.1 + (q - mq).abs(), g.spread.2 + 1);
                 }
             }
             let top = exact.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -261,10 +272,13 @@ fn error_profile(runs: &str, seed: u64, episodes: usize, horizon: usize) {
         println!(
             "seed {seed}, {name}: ψ̂ᵀw − Q, source's own action: bias {bo:+.4}, mean |err| {ao:.4}; other actions: \
              bias {bx:+.4}, mean |err| {ax:.4}; learned GPI picks a worse action than exact GPI in {:.1} % \
-             of {} decisions, losing {:.4} of Q each on average",
+             of {} decisions, losing {:.4} of Q each on average; across one source's actions, mean \
+             |e − mean_a e| {:.4} against the exact Q's own spread mean |Q − mean_a Q| {:.4}",
             100.0 * g.differ as f64 / g.decisions as f64,
             g.decisions,
-            g.regret / g.decisions as f64
+            g.regret / g.decisions as f64,
+            g.spread.0 / g.spread.2 as f64,
+            g.spread.1 / g.spread.2 as f64
         );
     }
 }
