@@ -78,7 +78,8 @@ fn double_targets_train_and_change_the_updates() {
     let (history, psi) = run(true, "double");
     let task0: Vec<f64> = history.iter().filter(|h| h.task == 0).map(|h| h.loss).collect();
     assert!(task0.last().unwrap() < task0.first().unwrap(), "task-0 loss did not fall: {task0:?}");
-    // Same seed, same samples: only the bootstrap action differs, so the weights must too.
+    // Same seed and first samples: the runs part where an online and a target argmax first
+    // differ, so the weights must too.
     assert_ne!(psi, run(false, "single").1);
 }
 

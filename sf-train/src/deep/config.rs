@@ -237,13 +237,14 @@ mod tests {
     #[test]
     fn optional_keys_default_off_and_are_checked() {
         let shipped = include_str!("../../../configs/reacher.toml");
-        assert_eq!(TrainConfig::from_toml(shipped).unwrap().lr_final, None);
+        let shipped_cfg = TrainConfig::from_toml(shipped).unwrap();
+        assert_eq!(shipped_cfg.lr_final, None);
+        assert!(!shipped_cfg.double_target);
         let decay = include_str!("../../../configs/reacher-lrdecay.toml");
         assert_eq!(TrainConfig::from_toml(decay).unwrap().lr_final, Some(1e-4));
         let double = include_str!("../../../configs/reacher-dueling-double.toml");
         let double = TrainConfig::from_toml(double).unwrap();
         assert!(double.double_target && double.head == Head::Dueling);
-        assert!(!TrainConfig::from_toml(shipped).unwrap().double_target);
         let err = TrainConfig::from_toml(&format!("{shipped}lr_final = -1.0")).unwrap_err().to_string();
         assert!(err.contains("lr_final = -1 must be positive"), "{err}");
     }
