@@ -279,3 +279,44 @@ fn config_errors_name_the_field() {
     let missing = TrainConfig::from_file(std::path::Path::new("/nonexistent.toml")).unwrap_err();
     assert!(matches!(missing, ConfigError::Io { .. }) && missing.to_string().contains("/nonexistent.toml"));
 }
+
+#[test]
+fn averaging_checkpoints_gives_the_mean_weights_and_refuses_to_resume() {
+    use candle_core::Device;
+    use sf_train::deep::average::average_run;
+    let dir = run_dir("avg");
+    let mut t = Trainer::new(tiny(), Objective::train_targets(), &dir, "test".into()).unwrap();
+    t.train(Some(300), |_| {}).unwrap();
+    let out = run_dir("avg-out");
+    let err = average_run(&dir, &out, "avg").unwrap_err().to_string();
+    assert!(err.contains("holds 1 complete checkpoint(s)"), "{err}");
+    t.train(None, |_| {}).unwrap();
+    let made = average_run(&dir, &out, "avg").unwrap();
+    assert_eq!(made, out.join("ckpt-000002400"));
+    assert_eq!(resolve(&out).unwrap(), made);
+    // The independent reference: each weight is the mean of the kept checkpoints' (2100, 2400).
+    let load =
+        |p: PathBuf| candle_core::safetensors::load(p.join("online.safetensors"), &Device::Cpu).unwrap();
+    let (a, b, m) = (load(dir.join("ckpt-000002100")), load(dir.join("ckpt-000002400")), load(made.clone()));
+    assert_eq!(m.len(), a.len());
+    let mut moved = 0.0f64;
+    for (name, mean) in &m {
+        let flat = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let (x, y, z) = (flat(&a[name]), flat(&b[name]), flat(mean));
+        for i in 0..z.len() {
+            let want = (x[i] as f64 + y[i] as f64) / 2.0;
+            assert!((z[i] as f64 - want).abs() <= 1e-6 * want.abs().max(1.0), "{name}[{i}]");
+            moved += (x[i] - y[i]).abs() as f64;
+        }
+    }
+    assert!(moved > 0.0, "the two checkpoints are identical, so the test shows nothing");
+    let meta = read_meta(&made).unwrap();
+    assert_eq!((meta.step, meta.command.as_str()), (2400, "test && avg"));
+    load_policy(&out).unwrap();
+    let err = Trainer::resume(&out, "resume".into()).err().unwrap().to_string();
+    assert!(err.contains("cannot be resumed"), "{err}");
+    let err = average_run(&dir, &out, "avg").unwrap_err().to_string();
+    assert!(err.contains("exists"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+    std::fs::remove_dir_all(&out).unwrap();
+}

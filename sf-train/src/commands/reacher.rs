@@ -70,6 +70,16 @@ pub enum ReacherCmd {
         #[arg(long, default_value = "results")]
         out: PathBuf,
     },
+    /// Average the online weights of a run's kept checkpoints (the newest two) into a new run
+    /// directory that `eval`, `results` and `export` read; it cannot be resumed.
+    Average {
+        /// The run directory whose checkpoints are averaged.
+        #[arg(long)]
+        run: PathBuf,
+        /// The new run directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// The DQN baseline on one target, same budget and width: the normalization's 1.
     Dqn {
         /// Target index 0..=11.
@@ -137,6 +147,11 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
         }
         ReacherCmd::Results { runs, seeds, episodes, out } => {
             return super::deep::results(&runs, &seeds, episodes, &out)
+        }
+        ReacherCmd::Average { run, out } => {
+            let command = format!("sf-train reacher average --run {} --out {}", run.display(), out.display());
+            let dir = sf_train::deep::average::average_run(&run, &out, &command)?;
+            println!("averaged {} into {}", run.display(), dir.display());
         }
         ReacherCmd::Dqn { task, config, out, seed, quiet } => {
             return super::deep::dqn(task, &config, &out, seed, quiet)

@@ -1,6 +1,7 @@
 //! Deep SF-DQN on the reacher with candle: configuration, network, replay, training with
 //! checkpoints, and evaluation.
 
+pub mod average;
 pub mod checkpoint;
 pub mod config;
 pub mod eval;

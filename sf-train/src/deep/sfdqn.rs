@@ -197,6 +197,12 @@ impl Trainer {
             Some(w) => Objective::Dqn(w.clone()),
             None => Objective::Sf(meta.tasks.clone()),
         };
+        anyhow::ensure!(
+            dir.join("target.safetensors").exists(),
+            "{} has no target network: it is an average of checkpoints (`sf-train reacher \
+             average`), for evaluation and export only, and cannot be resumed",
+            dir.display()
+        );
         let mut t = Trainer::new(meta.config.clone(), objective, run, command)?;
         t.online.load(dir.join("online.safetensors"))?;
         t.target.load(dir.join("target.safetensors"))?;
