@@ -2,7 +2,7 @@
 //! (Izmailov et al. 2018; for DQN, Nikishin et al. 2018): the online weights of the newest
 //! checkpoints are averaged element by element into one new checkpoint, which `eval`,
 //! `results` and `export` read like any other. Averaging late checkpoints of a constant-rate run
-//! cancels part of the SGD noise in ψ̂, which is the error GPI's ranking is sensitive to.
+//! cancels part of the SGD noise in the weights; the README measures what that does to transfer.
 //!
 //! The result holds no target network and no replay buffer: it is for evaluation and export
 //! only, and `--resume` refuses it.
@@ -16,9 +16,9 @@ use candle_core::{Device, Tensor};
 use super::checkpoint::read_meta;
 
 /// Averages the online weights of every complete checkpoint (`ckpt-*` holding `meta.json`) in
-/// `run` into `out/ckpt-{newest step}` (`out` must not exist yet), points `out/latest` at it and returns its path. The
-/// checkpoints must share one network shape; their metadata is the newest one's, with
-/// `command` extended by `averaged`, which should say how the average was made.
+/// `run` into `out/ckpt-{newest step}`, points `out/latest` at it and returns its path. `out`
+/// must not exist yet. The checkpoints must share one network shape; the metadata is the newest
+/// one's, with `command` extended by `averaged`, which should say how the average was made.
 pub fn average_run(run: &Path, out: &Path, averaged: &str) -> anyhow::Result<PathBuf> {
     // A fresh directory only: `out` = `run` would overwrite the newest checkpoint.
     anyhow::ensure!(!out.exists(), "{} exists; averaging writes a new run directory", out.display());

@@ -199,8 +199,8 @@ impl Trainer {
         };
         anyhow::ensure!(
             dir.join("target.safetensors").exists(),
-            "{} has no target network: it is an average of checkpoints (`sf-train reacher \
-             average`), for evaluation and export only, and cannot be resumed",
+            "{} has no target.safetensors, so it cannot be resumed (an average written by \
+             `sf-train reacher average` holds none: it is for evaluation and export only)",
             dir.display()
         );
         let mut t = Trainer::new(meta.config.clone(), objective, run, command)?;
