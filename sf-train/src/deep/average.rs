@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use candle_core::{Device, Tensor};
 
-use super::checkpoint::read_meta;
+use super::checkpoint::{list, read_meta};
 
 /// Averages the online weights of every complete checkpoint (`ckpt-*` holding `meta.json`) in
 /// `run` into `out/ckpt-{newest step}`, points `out/latest` at it and returns its path. `out`
@@ -22,15 +22,8 @@ use super::checkpoint::read_meta;
 pub fn average_run(run: &Path, out: &Path, averaged: &str) -> anyhow::Result<PathBuf> {
     // A fresh directory only: `out` = `run` would overwrite the newest checkpoint.
     anyhow::ensure!(!out.exists(), "{} exists; averaging writes a new run directory", out.display());
-    let mut dirs: Vec<PathBuf> = std::fs::read_dir(run)
-        .with_context(|| format!("reading run directory {}", run.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("ckpt-"))
-                && p.join("meta.json").exists()
-        })
-        .collect();
-    dirs.sort();
+    let mut dirs = list(run).with_context(|| format!("reading run directory {}", run.display()))?;
+    dirs.retain(|d| d.join("meta.json").exists());
     anyhow::ensure!(
         dirs.len() >= 2,
         "{} holds {} complete checkpoint(s); averaging needs at least two",

@@ -101,11 +101,7 @@ pub fn save(
     std::fs::write(&latest_tmp, &name)?;
     std::fs::rename(&latest_tmp, run.join("latest"))?;
     // Keep the newest two complete checkpoints.
-    let mut old: Vec<PathBuf> = std::fs::read_dir(run)?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("ckpt-")))
-        .collect();
-    old.sort();
+    let old = list(run)?;
     for p in old.iter().rev().skip(2) {
         let _ = std::fs::remove_dir_all(p);
     }
@@ -114,6 +110,17 @@ pub fn save(
         let _ = std::fs::remove_file(previous.join(REPLAY_FILE));
     }
     Ok(dir)
+}
+
+/// A run's checkpoint directories (`ckpt-*`), oldest first. Temporary ones being written are
+/// named `.ckpt-*.tmp` and are not listed.
+pub fn list(run: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(run)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("ckpt-")))
+        .collect();
+    dirs.sort();
+    Ok(dirs)
 }
 
 /// The newest complete checkpoint of a run directory — or the directory itself if it is a
