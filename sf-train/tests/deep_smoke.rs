@@ -320,3 +320,48 @@ fn averaging_checkpoints_gives_the_mean_weights_and_refuses_to_resume() {
     std::fs::remove_dir_all(&dir).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+#[test]
+fn settling_fits_the_frozen_policies_into_a_new_run_and_leaves_the_old_one() {
+    use candle_core::Device;
+    let dir = run_dir("settle");
+    let cfg = TrainConfig { steps_per_task: 300, ..tiny() };
+    let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+    t.train(Some(600), |_| {}).unwrap();
+    let err = t.settle(10, |_, _| {}).unwrap_err().to_string();
+    assert!(err.contains("settling follows a finished run") && err.contains("600 of 1200"), "{err}");
+    let done = t.train(None, |_| {}).unwrap();
+    let before = read_meta(&done).unwrap();
+
+    let out = run_dir("settle-out");
+    let mut s = Trainer::resume(&dir, "test && settle".into()).unwrap();
+    s.relocate(&out);
+    let mut losses = Vec::new();
+    s.settle(1500, |u, l| {
+        assert_eq!(u, losses.len() + 1);
+        losses.push(l)
+    })
+    .unwrap();
+    // The targets' policies are fixed and the rate falls to 0, so the TD loss settles lower.
+    let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
+    let (first, last) = (mean(&losses[..200]), mean(&losses[losses.len() - 200..]));
+    assert!(last < first, "settling loss did not fall: {first} -> {last}");
+    let made = s.checkpoint(std::time::Instant::now()).unwrap();
+    assert_eq!(made, out.join("ckpt-000001200"));
+    let meta = read_meta(&made).unwrap();
+    assert_eq!((meta.step, meta.updates), (before.step, before.updates + 1500));
+    assert_eq!(meta.command, "test && settle");
+    // The finished run is untouched and its weights differ from the settled ones.
+    assert_eq!(resolve(&dir).unwrap(), done);
+    let load =
+        |p: &PathBuf| candle_core::safetensors::load(p.join("online.safetensors"), &Device::Cpu).unwrap();
+    let (a, b) = (load(&done), load(&made));
+    let moved: f32 = a
+        .iter()
+        .map(|(k, x)| (x - &b[k]).unwrap().abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap())
+        .sum();
+    assert!(moved > 0.0, "settling changed no weight");
+    load_policy(&out).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    std::fs::remove_dir_all(&out).unwrap();
+}

@@ -87,6 +87,36 @@ pub fn train(
     run_trainer(t, quiet)
 }
 
+/// `reacher settle`.
+pub fn settle(run: &Path, out: &Path, updates: usize, quiet: bool) -> anyhow::Result<ExitCode> {
+    single_thread();
+    anyhow::ensure!(!out.exists(), "{} exists; settling writes a new run directory", out.display());
+    anyhow::ensure!(updates > 0, "--updates must be at least 1");
+    let dir = sf_train::deep::checkpoint::resolve(run)?;
+    let first = sf_train::deep::checkpoint::read_meta(&dir)?.command;
+    let command = format!("{first} && {}", std::env::args().collect::<Vec<_>>().join(" "));
+    let mut t = Trainer::resume(run, command).with_context(|| format!("reading {}", run.display()))?;
+    t.relocate(out);
+    let pb = bar(updates);
+    if quiet {
+        pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let started = std::time::Instant::now();
+    let mut ema = f64::NAN;
+    t.settle(updates, |u, l| {
+        ema = if ema.is_finite() { 0.99 * ema + 0.01 * l } else { l };
+        if u % 100 == 0 || u == updates {
+            pb.set_position(u as u64);
+            pb.set_message(format!("settling, loss {ema:.2e}"));
+        }
+    })?;
+    pb.finish_and_clear();
+    let secs = started.elapsed().as_secs_f64();
+    let dir = t.checkpoint(started)?;
+    println!("settled {} with {updates} updates in {secs:.0} s; checkpoint {}", run.display(), dir.display());
+    Ok(ExitCode::SUCCESS)
+}
+
 /// `reacher dqn`.
 pub fn dqn(
     task: usize,

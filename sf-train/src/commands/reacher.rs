@@ -80,6 +80,22 @@ pub enum ReacherCmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Settle a finished run: freeze its policies and fit their SFs to them with more updates
+    /// on its replay buffer, into a new run directory (no environment steps).
+    Settle {
+        /// The finished run directory (its newest checkpoint and replay buffer are read).
+        #[arg(long)]
+        run: PathBuf,
+        /// The new run directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Settling updates.
+        #[arg(long, default_value_t = 100_000)]
+        updates: usize,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// The DQN baseline on one target, same budget and width: the normalization's 1.
     Dqn {
         /// Target index 0..=11.
@@ -152,6 +168,9 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
             let command = format!("sf-train reacher average --run {} --out {}", run.display(), out.display());
             let dir = sf_train::deep::average::average_run(&run, &out, &command)?;
             println!("averaged {} into {}", run.display(), dir.display());
+        }
+        ReacherCmd::Settle { run, out, updates, quiet } => {
+            return super::deep::settle(&run, &out, updates, quiet)
         }
         ReacherCmd::Dqn { task, config, out, seed, quiet } => {
             return super::deep::dqn(task, &config, &out, seed, quiet)

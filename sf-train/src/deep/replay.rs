@@ -154,20 +154,35 @@ impl Replay {
 
     /// `n` transitions uniformly with replacement.
     pub fn sample(&self, n: usize, rng: &mut impl Rng) -> Batch {
+        self.gather(&self.sample_indices(n, rng))
+    }
+
+    /// `n` storage indices uniformly with replacement.
+    pub fn sample_indices(&self, n: usize, rng: &mut impl Rng) -> Vec<usize> {
+        (0..n).map(|_| rng.random_range(0..self.len)).collect()
+    }
+
+    /// The transitions at these storage indices (each `< len`).
+    pub fn gather(&self, indices: &[usize]) -> Batch {
+        let n = indices.len();
         let mut b = Batch {
             obs: Vec::with_capacity(n * OBS_DIM),
             action: Vec::with_capacity(n),
             phi: Vec::with_capacity(n * self.features),
             next_obs: Vec::with_capacity(n * OBS_DIM),
         };
-        for _ in 0..n {
-            let i = rng.random_range(0..self.len);
+        for &i in indices {
             b.obs.extend_from_slice(&self.obs[i * OBS_DIM..(i + 1) * OBS_DIM]);
             b.action.push(self.action[i]);
             b.phi.extend_from_slice(&self.phi[i * self.features..(i + 1) * self.features]);
             b.next_obs.extend_from_slice(&self.next_obs[i * OBS_DIM..(i + 1) * OBS_DIM]);
         }
         b
+    }
+
+    /// Every stored next observation, `[len, OBS_DIM]` row-major in storage order.
+    pub fn next_observations(&self) -> &[f32] {
+        &self.next_obs
     }
 }
 

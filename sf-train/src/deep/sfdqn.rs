@@ -21,7 +21,7 @@ use super::config::TrainConfig;
 use super::eval::mean_return;
 use super::net::{all_finite, copy_vars, seeded_init, NetShape, SfNet};
 use super::policy::{gpi_argmax, SfPolicy};
-use super::replay::Replay;
+use super::replay::{Batch, Replay};
 use crate::env::Env;
 use crate::reacher::config::{ACTIONS, FEATURES, OBS_DIM, TARGETS, TRAIN_TARGETS};
 use crate::reacher::env::{Observation, Reacher};
@@ -264,25 +264,34 @@ impl Trainer {
     }
 
     fn update(&mut self, task: usize) -> anyhow::Result<f64> {
-        let b = self.cfg.batch;
-        let (p, d) = (self.shape.policies, self.shape.features);
-        let batch = self.replay.sample(b, &mut self.rng);
-        let dev = Device::Cpu;
-        let obs = Tensor::from_vec(batch.obs, (b, OBS_DIM), &dev)?;
-        let next = Tensor::from_vec(batch.next_obs, (b, OBS_DIM), &dev)?;
-        let phi = Tensor::from_vec(batch.phi, (b, 1, d), &dev)?;
-        let act =
-            Tensor::from_vec(batch.action, (b, 1, 1, 1), &dev)?.broadcast_as((b, p, 1, d))?.contiguous()?;
-        let pred = self.net.forward(&obs)?.gather(&act, 2)?.squeeze(2)?;
+        let batch = self.replay.sample(self.cfg.batch, &mut self.rng);
+        let next = obs_tensor(&batch.next_obs)?;
         // Target: y_j = φ + γ ψ⁻_j(s', a'_j), a'_j greedy for w_j (see `bootstrap`).
         let next_psi = self.target_net.forward(&next)?.detach();
         let select =
             if self.cfg.double_target { self.net.forward(&next)?.detach() } else { next_psi.clone() };
+        let boot = bootstrap(&select, &next_psi, &self.task_weights()?)?;
+        self.descend(&batch, &boot, task + 1, self.cfg.lr_at(self.step))
+    }
+
+    /// `w_j` of every policy as `[1, P, 1, d]`.
+    fn task_weights(&self) -> candle_core::Result<Tensor> {
         let w: Vec<f32> = self.tasks.iter().flatten().map(|&x| x as f32).collect();
-        let w = Tensor::from_vec(w, (1, p, 1, d), &dev)?;
-        let boot = bootstrap(&select, &next_psi, &w)?;
+        Tensor::from_vec(w, (1, self.shape.policies, 1, self.shape.features), &Device::Cpu)
+    }
+
+    /// One semi-gradient step on `(ψ̂_j(s, a) − φ − γ boot_j)²` over the first `active`
+    /// policies, `boot` being `[B, P, d]`; syncs the target network on its period.
+    fn descend(&mut self, batch: &Batch, boot: &Tensor, active: usize, lr: f64) -> anyhow::Result<f64> {
+        let (b, p, d) = (batch.action.len(), self.shape.policies, self.shape.features);
+        let dev = Device::Cpu;
+        let obs = obs_tensor(&batch.obs)?;
+        let phi = Tensor::from_slice(&batch.phi, (b, 1, d), &dev)?;
+        let act = Tensor::from_slice(&batch.action, (b, 1, 1, 1), &dev)?
+            .broadcast_as((b, p, 1, d))?
+            .contiguous()?;
+        let pred = self.net.forward(&obs)?.gather(&act, 2)?.squeeze(2)?;
         let y = phi.broadcast_add(&(boot * self.cfg.gamma)?)?;
-        let active = task + 1;
         let mask: Vec<f32> = (0..p).map(|j| if j < active { 1.0 } else { 0.0 }).collect();
         let mask = Tensor::from_vec(mask, (1, p, 1), &dev)?;
         let err = (pred - y)?.sqr()?.broadcast_mul(&mask)?;
@@ -294,13 +303,71 @@ impl Trainer {
         if !value.is_finite() {
             return Err(self.non_finite("loss").into());
         }
-        self.opt.set_learning_rate(self.cfg.lr_at(self.step));
+        self.opt.set_learning_rate(lr);
         self.opt.backward_step(&loss)?;
         self.updates += 1;
         if self.updates % self.cfg.target_sync == 0 {
             copy_vars(&self.online, &self.target)?;
         }
         Ok(value)
+    }
+
+    /// Settling: policy evaluation of the finished run's policies. Each `π_j(s') = argmax_a
+    /// ψ̂_j(s', a)ᵀ w_j` is frozen, by the online network now, for every next state in the replay
+    /// buffer; then `updates` more semi-gradient steps fit ψ̂ to those fixed policies, every
+    /// policy on every step, the rate falling linearly from `lr` to 0. No environment step is
+    /// taken. During training each `π_j` moves with ψ̂ itself, so the SFs of its non-own features
+    /// chase a moving policy; GPI's guarantee needs the SFs of fixed ones. `progress` gets the
+    /// count of settling updates done and the loss.
+    pub fn settle(&mut self, updates: usize, mut progress: impl FnMut(usize, f64)) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.step == self.total_steps(),
+            "settling follows a finished run; this one is at environment step {} of {}",
+            self.step,
+            self.total_steps()
+        );
+        anyhow::ensure!(
+            self.replay.len() >= self.cfg.batch,
+            "the replay buffer holds {} transitions, fewer than a batch of {}",
+            self.replay.len(),
+            self.cfg.batch
+        );
+        let (b, p, d) = (self.cfg.batch, self.shape.policies, self.shape.features);
+        let frozen = self.greedy_next_actions()?;
+        for u in 0..updates {
+            let idx = self.replay.sample_indices(b, &mut self.rng);
+            let batch = self.replay.gather(&idx);
+            let a: Vec<u32> = idx.iter().flat_map(|&i| frozen[i * p..(i + 1) * p].iter().copied()).collect();
+            let a =
+                Tensor::from_vec(a, (b, p, 1, 1), &Device::Cpu)?.broadcast_as((b, p, 1, d))?.contiguous()?;
+            let next_psi = self.target_net.forward(&obs_tensor(&batch.next_obs)?)?.detach();
+            let boot = next_psi.gather(&a, 2)?.squeeze(2)?;
+            let lr = self.cfg.lr * (1.0 - u as f64 / updates as f64);
+            let l = self.descend(&batch, &boot, p, lr)?;
+            progress(u + 1, l);
+        }
+        if !all_finite(&self.online)? {
+            return Err(self.non_finite("weights").into());
+        }
+        Ok(())
+    }
+
+    /// `argmax_a ψ̂_j(s', a)ᵀ w_j` by the online network for every next state of the replay
+    /// buffer, `[len, P]` row-major.
+    fn greedy_next_actions(&self) -> anyhow::Result<Vec<u32>> {
+        let w = self.task_weights()?;
+        let mut out = Vec::with_capacity(self.replay.len() * self.shape.policies);
+        for rows in self.replay.next_observations().chunks(4096 * OBS_DIM) {
+            let psi = self.net.forward(&obs_tensor(rows)?)?;
+            let greedy = psi.broadcast_mul(&w)?.sum(3)?.argmax(2)?;
+            out.extend(greedy.flatten_all()?.to_vec1::<u32>()?);
+        }
+        Ok(out)
+    }
+
+    /// Writes later checkpoints into `run` instead of the directory the trainer came from.
+    pub fn relocate(&mut self, run: &Path) {
+        self.run = run.to_path_buf();
     }
 
     fn non_finite(&self, what: &'static str) -> NonFinite {
@@ -427,6 +494,11 @@ impl Trainer {
     }
 }
 
+/// Observation rows `[n, OBS_DIM]` as a tensor.
+fn obs_tensor(rows: &[f32]) -> candle_core::Result<Tensor> {
+    Tensor::from_slice(rows, (rows.len() / OBS_DIM, OBS_DIM), &Device::Cpu)
+}
+
 /// The seed of the episode that starts after `step` environment steps of a run.
 pub fn episode_seed(seed: u64, step: u64) -> u64 {
     seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ step
@@ -461,5 +533,40 @@ mod tests {
         assert_eq!(double, vec![vec![vec![4., 3.], vec![5., 6.]]]);
         let single = bootstrap(&eval, &eval, &w).unwrap().to_vec3::<f32>().unwrap();
         assert_eq!(single, vec![vec![vec![7., 1.], vec![1., 8.]]]);
+    }
+
+    #[test]
+    fn the_frozen_actions_are_each_policys_own_greedy_action_by_the_f32_policy() {
+        let cfg = TrainConfig {
+            steps_per_task: 150,
+            warmup: 50,
+            hidden: vec![8, 8],
+            eval_every: 150,
+            eval_episodes: 1,
+            checkpoint_every: 600,
+            ..TrainConfig::default()
+        };
+        let dir = std::env::temp_dir().join(format!("sf-frozen-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+        t.train(None, |_| {}).unwrap();
+        let frozen = t.greedy_next_actions().unwrap();
+        let p = t.shape.policies;
+        assert_eq!(frozen.len(), t.replay.len() * p);
+        // Independent reference: `policy::gpi_argmax` over one source, on the f32 arrays.
+        let policy = t.policy().unwrap();
+        let next = t.replay.next_observations();
+        let mut seen = std::collections::HashSet::new();
+        for i in 0..t.replay.len() {
+            let obs: Vec<f64> = next[i * OBS_DIM..(i + 1) * OBS_DIM].iter().map(|&x| x as f64).collect();
+            for j in 0..p {
+                let psi = policy.psi_of(j, &obs);
+                let want = gpi_argmax(&psi, ACTIONS, FEATURES, &t.tasks[j], 0..1).1;
+                assert_eq!(frozen[i * p + j] as usize, want, "transition {i}, policy {j}");
+                seen.insert(want);
+            }
+        }
+        assert!(seen.len() > 1, "every frozen action is the same, so the test shows little");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
