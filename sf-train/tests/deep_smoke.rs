@@ -8,7 +8,7 @@ use std::process::Command;
 use sf_train::deep::checkpoint::{read_meta, resolve, REPLAY_FILE};
 use sf_train::deep::config::{ConfigError, Head, TrainConfig};
 use sf_train::deep::results::{collect, load_policy};
-use sf_train::deep::sfdqn::{one_hot, Objective, Trainer};
+use sf_train::deep::sfdqn::{one_hot, Objective, Settle, Trainer};
 
 fn tiny() -> TrainConfig {
     TrainConfig {
@@ -328,7 +328,7 @@ fn settling_fits_the_frozen_policies_into_a_new_run_and_leaves_the_old_one() {
     let cfg = TrainConfig { steps_per_task: 300, ..tiny() };
     let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
     t.train(Some(600), |_| {}).unwrap();
-    let err = t.settle(10, |_, _| {}).unwrap_err().to_string();
+    let err = t.settle(10, Settle::Frozen, |_, _| {}).unwrap_err().to_string();
     assert!(err.contains("settling follows a finished run") && err.contains("600 of 1200"), "{err}");
     let done = t.train(None, |_| {}).unwrap();
     let before = read_meta(&done).unwrap();
@@ -337,7 +337,7 @@ fn settling_fits_the_frozen_policies_into_a_new_run_and_leaves_the_old_one() {
     let mut s = Trainer::resume(&dir, "test && settle".into()).unwrap();
     s.relocate(&out);
     let mut losses = Vec::new();
-    s.settle(1500, |u, l| {
+    s.settle(1500, Settle::Frozen, |u, l| {
         assert_eq!(u, losses.len() + 1);
         losses.push(l)
     })
@@ -362,6 +362,19 @@ fn settling_fits_the_frozen_policies_into_a_new_run_and_leaves_the_old_one() {
         .sum();
     assert!(moved > 0.0, "settling changed no weight");
     load_policy(&out).unwrap();
+    // The ablation, moving targets, starts from the same state and draws the same batches, so
+    // only its bootstrap actions differ: its weights must come out different.
+    let moving = run_dir("settle-moving");
+    let mut m = Trainer::resume(&dir, "test && settle --targets moving".into()).unwrap();
+    m.relocate(&moving);
+    m.settle(1500, Settle::Moving, |_, _| {}).unwrap();
+    let c = load(&m.checkpoint(std::time::Instant::now()).unwrap());
+    let apart: f32 = b
+        .iter()
+        .map(|(k, x)| (x - &c[k]).unwrap().abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap())
+        .sum();
+    assert!(apart > 0.0, "frozen and moving targets gave the same weights");
     std::fs::remove_dir_all(&dir).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
+    std::fs::remove_dir_all(&moving).unwrap();
 }

@@ -7,7 +7,7 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use sf_train::deep::config::TrainConfig;
 use sf_train::deep::eval::evaluate;
-use sf_train::deep::sfdqn::{one_hot, Objective, Trainer};
+use sf_train::deep::sfdqn::{one_hot, Objective, Settle, Trainer};
 use sf_train::reacher::config::{FEATURES, TEST_TARGETS};
 
 fn bar(total: usize) -> ProgressBar {
@@ -88,7 +88,13 @@ pub fn train(
 }
 
 /// `reacher settle`.
-pub fn settle(run: &Path, out: &Path, updates: usize, quiet: bool) -> anyhow::Result<ExitCode> {
+pub fn settle(
+    run: &Path,
+    out: &Path,
+    updates: usize,
+    targets: Settle,
+    quiet: bool,
+) -> anyhow::Result<ExitCode> {
     single_thread();
     anyhow::ensure!(!out.exists(), "{} exists; settling writes a new run directory", out.display());
     anyhow::ensure!(updates > 0, "--updates must be at least 1");
@@ -103,7 +109,7 @@ pub fn settle(run: &Path, out: &Path, updates: usize, quiet: bool) -> anyhow::Re
     }
     let started = std::time::Instant::now();
     let mut ema = f64::NAN;
-    t.settle(updates, |u, l| {
+    t.settle(updates, targets, |u, l| {
         ema = if ema.is_finite() { 0.99 * ema + 0.01 * l } else { l };
         if u % 100 == 0 || u == updates {
             pb.set_position(u as u64);

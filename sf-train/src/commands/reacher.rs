@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Subcommand;
+use sf_train::deep::sfdqn::Settle;
 use sf_train::reacher::config::ReacherConfig;
 use sf_train::reacher::render::render_png;
 use sf_train::reacher::rollout::{record, ScriptedPolicy};
@@ -92,6 +93,10 @@ pub enum ReacherCmd {
         /// Settling updates.
         #[arg(long, default_value_t = 100_000)]
         updates: usize,
+        /// Bootstrap policies: frozen (policy evaluation) or moving (training's targets; the
+        /// ablation).
+        #[arg(long, value_enum, default_value_t = Settle::Frozen)]
+        targets: Settle,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -169,8 +174,8 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
             let dir = sf_train::deep::average::average_run(&run, &out, &command)?;
             println!("averaged {} into {}", run.display(), dir.display());
         }
-        ReacherCmd::Settle { run, out, updates, quiet } => {
-            return super::deep::settle(&run, &out, updates, quiet)
+        ReacherCmd::Settle { run, out, updates, targets, quiet } => {
+            return super::deep::settle(&run, &out, updates, targets, quiet)
         }
         ReacherCmd::Dqn { task, config, out, seed, quiet } => {
             return super::deep::dqn(task, &config, &out, seed, quiet)

@@ -49,6 +49,15 @@ pub fn one_hot(k: usize) -> Vec<f64> {
     w
 }
 
+/// The bootstrap policies of [`Trainer::settle`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Settle {
+    /// Each `π_j` frozen at the start: policy evaluation.
+    Frozen,
+    /// Greedy by the target network, as in training (the ablation).
+    Moving,
+}
+
 /// Training stopped on a NaN or infinity.
 #[derive(Debug, thiserror::Error)]
 #[error("non-finite {what} at environment step {step} (update {update}); training stopped, the last good checkpoint is kept{}", .kept.as_ref().map(|p| format!(" at {}", p.display())).unwrap_or_default())]
@@ -312,14 +321,20 @@ impl Trainer {
         Ok(value)
     }
 
-    /// Settling: policy evaluation of the finished run's policies. Each `π_j(s') = argmax_a
-    /// ψ̂_j(s', a)ᵀ w_j` is frozen, by the online network now, for every next state in the replay
-    /// buffer; then `updates` more semi-gradient steps fit ψ̂ to those fixed policies, every
-    /// policy on every step, the rate falling linearly from `lr` to 0. No environment step is
-    /// taken. During training each `π_j` moves with ψ̂ itself, so the SFs of its non-own features
-    /// chase a moving policy; GPI's guarantee needs the SFs of fixed ones. `progress` gets the
-    /// count of settling updates done and the loss.
-    pub fn settle(&mut self, updates: usize, mut progress: impl FnMut(usize, f64)) -> anyhow::Result<()> {
+    /// Settling: policy evaluation of the finished run's policies. With [`Settle::Frozen`] each
+    /// `π_j(s') = argmax_a ψ̂_j(s', a)ᵀ w_j` is frozen, by the online network now, for every
+    /// next state in the replay buffer; then `updates` more semi-gradient steps fit ψ̂ to those
+    /// fixed policies, every policy on every step, the rate falling linearly from `lr` to 0. No
+    /// environment step is taken. During training each `π_j` moves with ψ̂ itself, so the SFs of
+    /// its non-own features chase a moving policy; GPI's guarantee needs the SFs of fixed ones.
+    /// [`Settle::Moving`] is the ablation: the same updates with training's own targets.
+    /// `progress` gets the count of settling updates done and the loss.
+    pub fn settle(
+        &mut self,
+        updates: usize,
+        targets: Settle,
+        mut progress: impl FnMut(usize, f64),
+    ) -> anyhow::Result<()> {
         anyhow::ensure!(
             self.step == self.total_steps(),
             "settling follows a finished run; this one is at environment step {} of {}",
@@ -333,15 +348,33 @@ impl Trainer {
             self.cfg.batch
         );
         let (b, p, d) = (self.cfg.batch, self.shape.policies, self.shape.features);
-        let frozen = self.greedy_next_actions()?;
+        let frozen = match targets {
+            Settle::Frozen => self.greedy_next_actions()?,
+            Settle::Moving => Vec::new(),
+        };
         for u in 0..updates {
             let idx = self.replay.sample_indices(b, &mut self.rng);
             let batch = self.replay.gather(&idx);
-            let a: Vec<u32> = idx.iter().flat_map(|&i| frozen[i * p..(i + 1) * p].iter().copied()).collect();
-            let a =
-                Tensor::from_vec(a, (b, p, 1, 1), &Device::Cpu)?.broadcast_as((b, p, 1, d))?.contiguous()?;
             let next_psi = self.target_net.forward(&obs_tensor(&batch.next_obs)?)?.detach();
-            let boot = next_psi.gather(&a, 2)?.squeeze(2)?;
+            let boot = match targets {
+                Settle::Frozen => {
+                    let a: Vec<u32> =
+                        idx.iter().flat_map(|&i| frozen[i * p..(i + 1) * p].iter().copied()).collect();
+                    let a = Tensor::from_vec(a, (b, p, 1, 1), &Device::Cpu)?
+                        .broadcast_as((b, p, 1, d))?
+                        .contiguous()?;
+                    next_psi.gather(&a, 2)?.squeeze(2)?
+                }
+                Settle::Moving => {
+                    let next = obs_tensor(&batch.next_obs)?;
+                    let select = if self.cfg.double_target {
+                        self.net.forward(&next)?.detach()
+                    } else {
+                        next_psi.clone()
+                    };
+                    bootstrap(&select, &next_psi, &self.task_weights()?)?
+                }
+            };
             let lr = self.cfg.lr * (1.0 - u as f64 / updates as f64);
             let l = self.descend(&batch, &boot, p, lr)?;
             progress(u + 1, l);
