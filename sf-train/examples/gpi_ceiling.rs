@@ -6,10 +6,12 @@
 //! `horizon` more steps. GPI over those Monte-Carlo values is GPI with ε = 0 in the bound, the
 //! best that *any* SF approximation of these 4 source policies can do. Episodes start from the
 //! same states, with the same ε-greedy stream, as `reacher results`, so the learned-GPI column
-//! equals `results/reacher-transfer.json`, and both are normalized by its DQN and random returns.
+//! equals that of `reacher results` on RUNS, and both are normalized by REFERENCE (below).
 //!
-//! `cargo run --release -p sf-train --example gpi_ceiling -- [RUNS] [EPISODES] [HORIZON] [SEEDS]`
-//! (defaults `runs 30 60 0,1,2`; about 18 min on 2 cores).
+//! `cargo run --release -p sf-train --example gpi_ceiling -- [RUNS] [EPISODES] [HORIZON] [SEEDS]
+//! [REFERENCE]` (defaults `runs 30 60 0,1,2 results/reacher-transfer.json`; about 18 min on 2
+//! cores). REFERENCE is the `reacher results` file whose DQN and random returns normalize the
+//! table; it must hold every seed and test target asked for.
 //!
 //! With `--errors` first, it profiles the SF error instead: along learned-GPI episodes, how far
 //! `ψ̂_j(s,a)ᵀw` is from the exact value, for each source's own greedy action and for the others,
@@ -117,8 +119,9 @@ fn main() {
         }
         return;
     }
+    let reference = args.get(5).map_or("results/reacher-transfer.json", String::as_str);
     let results: serde_json::Value =
-        serde_json::from_reader(std::fs::File::open("results/reacher-transfer.json").unwrap()).unwrap();
+        serde_json::from_reader(std::fs::File::open(reference).expect("REFERENCE")).expect("REFERENCE json");
     let rows = results["rows"].as_array().unwrap().clone();
     let jobs: Vec<(u64, usize)> =
         seeds.iter().flat_map(|&s| TEST_TARGETS.iter().map(move |&k| (s, k))).collect();
@@ -162,7 +165,7 @@ fn main() {
         let row = rows
             .iter()
             .find(|r| r["seed"].as_u64() == Some(seed) && r["target"].as_u64() == Some(k as u64))
-            .expect("results/reacher-transfer.json lacks this seed and target");
+            .expect("REFERENCE lacks this seed and target");
         let (dqn, random) = (row["dqn"].as_f64().unwrap(), row["random"].as_f64().unwrap());
         let norm = |x: f64| (x - random) / (dqn - random);
         println!(
