@@ -7,6 +7,9 @@
 //! the behaviour is GPI over them: `a = argmax_a max_{j≤i} ψ̂_j(s, a)ᵀ w_i`.
 //!
 //! DQN is the same machine with one policy, one feature `φ' = φᵀw` and `w' = [1]`: then ψ̂ is Q.
+//!
+//! A finished run can be settled ([`Trainer::settle`]): its policies frozen, their SFs fitted to
+//! them on the replay buffer with no further environment steps.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -355,7 +358,8 @@ impl Trainer {
         for u in 0..updates {
             let idx = self.replay.sample_indices(b, &mut self.rng);
             let batch = self.replay.gather(&idx);
-            let next_psi = self.target_net.forward(&obs_tensor(&batch.next_obs)?)?.detach();
+            let next = obs_tensor(&batch.next_obs)?;
+            let next_psi = self.target_net.forward(&next)?.detach();
             let boot = match targets {
                 Settle::Frozen => {
                     let a: Vec<u32> =
@@ -366,7 +370,6 @@ impl Trainer {
                     next_psi.gather(&a, 2)?.squeeze(2)?
                 }
                 Settle::Moving => {
-                    let next = obs_tensor(&batch.next_obs)?;
                     let select = if self.cfg.double_target {
                         self.net.forward(&next)?.detach()
                     } else {
