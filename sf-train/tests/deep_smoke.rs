@@ -355,12 +355,14 @@ fn settling_fits_the_frozen_policies_into_a_new_run_and_leaves_the_old_one() {
     assert_eq!(resolve(&dir).unwrap(), done);
     let load =
         |p: &PathBuf| candle_core::safetensors::load(p.join("online.safetensors"), &Device::Cpu).unwrap();
+    type Weights = std::collections::HashMap<String, candle_core::Tensor>;
+    let l1 = |a: &Weights, b: &Weights| -> f32 {
+        a.iter()
+            .map(|(k, x)| (x - &b[k]).unwrap().abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap())
+            .sum()
+    };
     let (a, b) = (load(&done), load(&made));
-    let moved: f32 = a
-        .iter()
-        .map(|(k, x)| (x - &b[k]).unwrap().abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap())
-        .sum();
-    assert!(moved > 0.0, "settling changed no weight");
+    assert!(l1(&a, &b) > 0.0, "settling changed no weight");
     load_policy(&out).unwrap();
     // The ablation, moving targets, starts from the same state and draws the same batches, so
     // only its bootstrap actions differ: its weights must come out different.
@@ -369,11 +371,7 @@ fn settling_fits_the_frozen_policies_into_a_new_run_and_leaves_the_old_one() {
     m.relocate(&moving);
     m.settle(1500, Settle::Moving, |_, _| {}).unwrap();
     let c = load(&m.checkpoint(std::time::Instant::now()).unwrap());
-    let apart: f32 = b
-        .iter()
-        .map(|(k, x)| (x - &c[k]).unwrap().abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap())
-        .sum();
-    assert!(apart > 0.0, "frozen and moving targets gave the same weights");
+    assert!(l1(&b, &c) > 0.0, "frozen and moving targets gave the same weights");
     std::fs::remove_dir_all(&dir).unwrap();
     std::fs::remove_dir_all(&out).unwrap();
     std::fs::remove_dir_all(&moving).unwrap();
