@@ -278,12 +278,17 @@ impl Trainer {
     fn update(&mut self, task: usize) -> anyhow::Result<f64> {
         let batch = self.replay.sample(self.cfg.batch, &mut self.rng);
         let next = obs_tensor(&batch.next_obs)?;
-        // Target: y_j = φ + γ ψ⁻_j(s', a'_j), a'_j greedy for w_j (see `bootstrap`).
         let next_psi = self.target_net.forward(&next)?.detach();
-        let select =
-            if self.cfg.double_target { self.net.forward(&next)?.detach() } else { next_psi.clone() };
-        let boot = bootstrap(&select, &next_psi, &self.task_weights()?)?;
+        let boot = self.training_bootstrap(&next, &next_psi)?;
         self.descend(&batch, &boot, task + 1, self.cfg.lr_at(self.step))
+    }
+
+    /// Training's bootstrap `ψ⁻_j(s', a'_j)`, `a'_j` greedy for `w_j` by the target network, or
+    /// by the online one with double targets (see `bootstrap`). `next_psi` is the target
+    /// network's ψ at `next`.
+    fn training_bootstrap(&self, next: &Tensor, next_psi: &Tensor) -> candle_core::Result<Tensor> {
+        let select = if self.cfg.double_target { self.net.forward(next)?.detach() } else { next_psi.clone() };
+        bootstrap(&select, next_psi, &self.task_weights()?)
     }
 
     /// `w_j` of every policy as `[1, P, 1, d]`.
@@ -369,14 +374,7 @@ impl Trainer {
                         .contiguous()?;
                     next_psi.gather(&a, 2)?.squeeze(2)?
                 }
-                Settle::Moving => {
-                    let select = if self.cfg.double_target {
-                        self.net.forward(&next)?.detach()
-                    } else {
-                        next_psi.clone()
-                    };
-                    bootstrap(&select, &next_psi, &self.task_weights()?)?
-                }
+                Settle::Moving => self.training_bootstrap(&next, &next_psi)?,
             };
             let lr = self.cfg.lr * (1.0 - u as f64 / updates as f64);
             let l = self.descend(&batch, &boot, p, lr)?;
@@ -395,8 +393,7 @@ impl Trainer {
         let mut out = Vec::with_capacity(self.replay.len() * self.shape.policies);
         for rows in self.replay.next_observations().chunks(4096 * OBS_DIM) {
             let psi = self.net.forward(&obs_tensor(rows)?)?;
-            let greedy = psi.broadcast_mul(&w)?.sum(3)?.argmax(2)?;
-            out.extend(greedy.flatten_all()?.to_vec1::<u32>()?);
+            out.extend(greedy(&psi, &w)?.flatten_all()?.to_vec1::<u32>()?);
         }
         Ok(out)
     }
@@ -545,9 +542,13 @@ pub fn episode_seed(seed: u64, step: u64) -> u64 {
 /// SFDQN passes the target network's ψ as both; double targets select with the online one.
 fn bootstrap(select: &Tensor, eval: &Tensor, w: &Tensor) -> candle_core::Result<Tensor> {
     let (b, p, _, d) = eval.dims4()?;
-    let greedy = select.broadcast_mul(w)?.sum_keepdim(3)?.argmax_keepdim(2)?; // [B,P,1,1]
-    let greedy = greedy.broadcast_as((b, p, 1, d))?.contiguous()?;
+    let greedy = greedy(select, w)?.broadcast_as((b, p, 1, d))?.contiguous()?;
     eval.gather(&greedy, 2)?.squeeze(2)
+}
+
+/// `argmax_a psi[b, j, a]ᵀ w_j` as `[B, P, 1, 1]` (u32); `psi` is `[B, P, A, d]`, `w` `[1, P, 1, d]`.
+fn greedy(psi: &Tensor, w: &Tensor) -> candle_core::Result<Tensor> {
+    psi.broadcast_mul(w)?.sum_keepdim(3)?.argmax_keepdim(2)
 }
 
 #[cfg(test)]
