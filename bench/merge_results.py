@@ -16,6 +16,10 @@ out, inputs = sys.argv[1], [json.load(open(p)) for p in sys.argv[2:]]
 episodes = {d["episodes"] for d in inputs}
 if len(episodes) != 1:
     sys.exit(f"the inputs were evaluated with different episode counts: {sorted(episodes)}")
+# Files written before `reacher results --epsilon` existed lack the key: each run's own ε.
+epsilons = {d.get("epsilon_override") for d in inputs}
+if len(epsilons) != 1:
+    sys.exit(f"the inputs were evaluated with different ε overrides: {sorted(map(str, epsilons))}")
 seen = set()
 for path, d in zip(sys.argv[2:], inputs):
     seeds = {r["seed"] for r in d["rows"]}
@@ -24,6 +28,7 @@ for path, d in zip(sys.argv[2:], inputs):
     seen |= seeds
 merged = {
     "episodes": episodes.pop(),
+    "epsilon_override": epsilons.pop(),
     "rows": sorted((r for d in inputs for r in d["rows"]), key=lambda r: (r["seed"], r["target"])),
     "per_seed_mean": sorted(p for d in inputs for p in d["per_seed_mean"]),
     "sfdqn_wall_seconds": [w for d in inputs for w in d["sfdqn_wall_seconds"]],

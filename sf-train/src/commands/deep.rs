@@ -226,14 +226,20 @@ pub fn eval(
 }
 
 /// `reacher results`.
-pub fn results(runs: &Path, seeds: &str, episodes: usize, out: &Path) -> anyhow::Result<ExitCode> {
+pub fn results(
+    runs: &Path,
+    seeds: &str,
+    episodes: usize,
+    epsilon: Option<f64>,
+    out: &Path,
+) -> anyhow::Result<ExitCode> {
     use sf_train::deep::results::{collect, load_policy};
     use sf_train::plot::{grouped_bars, line_chart, Series};
     let seeds: Vec<u64> = seeds
         .split(',')
         .map(|s| s.trim().parse().with_context(|| format!("--seeds: {s:?}")))
         .collect::<anyhow::Result<_>>()?;
-    let r = collect(runs, &seeds, episodes)?;
+    let r = collect(runs, &seeds, episodes, epsilon)?;
     std::fs::create_dir_all(out)?;
     std::fs::write(out.join("reacher-transfer.json"), serde_json::to_string_pretty(&r)?)?;
     // Bar chart: mean over seeds per test target.

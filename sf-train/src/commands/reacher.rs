@@ -70,6 +70,10 @@ pub enum ReacherCmd {
         /// Output directory for reacher-transfer.json and the plots.
         #[arg(long, default_value = "results")]
         out: PathBuf,
+        /// Evaluation ε for every policy, DQN included, in place of each run's `epsilon_test`
+        /// (0: greedy).
+        #[arg(long)]
+        epsilon: Option<f64>,
     },
     /// Average the online weights of a run's kept checkpoints (the newest two) into a new run
     /// directory that `eval`, `results` and `export` read; it cannot be resumed.
@@ -166,8 +170,8 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
         ReacherCmd::Eval { checkpoint, w, episodes, seed, json, learn_w, learn_steps } => {
             return super::deep::eval(&checkpoint, &w, episodes, seed, json, learn_w.then_some(learn_steps))
         }
-        ReacherCmd::Results { runs, seeds, episodes, out } => {
-            return super::deep::results(&runs, &seeds, episodes, &out)
+        ReacherCmd::Results { runs, seeds, episodes, out, epsilon } => {
+            return super::deep::results(&runs, &seeds, episodes, epsilon, &out)
         }
         ReacherCmd::Average { run, out } => {
             let command = format!("sf-train reacher average --run {} --out {}", run.display(), out.display());

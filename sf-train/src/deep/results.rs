@@ -63,6 +63,9 @@ pub struct Row {
 pub struct TransferResults {
     /// Evaluation episodes per entry.
     pub episodes: usize,
+    /// The evaluation ε given to `reacher results --epsilon`, which every policy (GPI, the
+    /// sources and DQN) then acted with; `None` when each run used its config's `epsilon_test`.
+    pub epsilon_override: Option<f64>,
     /// Every seed × task.
     pub rows: Vec<Row>,
     /// Per seed: mean normalized GPI over the 8 test tasks.
@@ -75,8 +78,17 @@ pub struct TransferResults {
     pub sfdqn_wall_seconds: Vec<f64>,
 }
 
-/// Evaluates `runs/sfdqn-s{seed}` and `runs/dqn-t{k}-s{seed}`, each of which must have finished.
-pub fn collect(runs: &Path, seeds: &[u64], episodes: usize) -> anyhow::Result<TransferResults> {
+/// Evaluates `runs/sfdqn-s{seed}` and `runs/dqn-t{k}-s{seed}`, each of which must have finished,
+/// with each run's `epsilon_test`, or with `epsilon` (in [0, 1]) for all of them when given.
+pub fn collect(
+    runs: &Path,
+    seeds: &[u64],
+    episodes: usize,
+    epsilon: Option<f64>,
+) -> anyhow::Result<TransferResults> {
+    if let Some(e) = epsilon {
+        anyhow::ensure!((0.0..=1.0).contains(&e), "the evaluation ε must lie in [0, 1], got {e}");
+    }
     let mut rows = Vec::new();
     let mut walls = Vec::new();
     for &seed in seeds {
@@ -92,7 +104,7 @@ pub fn collect(runs: &Path, seeds: &[u64], episodes: usize) -> anyhow::Result<Tr
             &ws,
             episodes,
             eval_seed,
-            meta.config.epsilon_test,
+            epsilon.unwrap_or(meta.config.epsilon_test),
         );
         for (t, &k) in report.tasks.iter().zip(TEST_TARGETS.iter()) {
             let (q, qm) = load_finished(&runs.join(format!("dqn-t{k}-s{seed}")))?;
@@ -102,7 +114,7 @@ pub fn collect(runs: &Path, seeds: &[u64], episodes: usize) -> anyhow::Result<Tr
                 &t.w,
                 episodes,
                 eval_seed,
-                qm.config.epsilon_test,
+                epsilon.unwrap_or(qm.config.epsilon_test),
                 |psi| gpi_argmax(psi, ACTIONS, 1, &[1.0], 0..1).1,
             );
             let best = t.source_returns.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -129,5 +141,13 @@ pub fn collect(runs: &Path, seeds: &[u64], episodes: usize) -> anyhow::Result<Tr
     let n = per_seed_mean.len() as f64;
     let mean = per_seed_mean.iter().map(|x| x.1).sum::<f64>() / n;
     let std = (per_seed_mean.iter().map(|x| (x.1 - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
-    Ok(TransferResults { episodes, rows, per_seed_mean, mean, std, sfdqn_wall_seconds: walls })
+    Ok(TransferResults {
+        episodes,
+        epsilon_override: epsilon,
+        rows,
+        per_seed_mean,
+        mean,
+        std,
+        sfdqn_wall_seconds: walls,
+    })
 }
