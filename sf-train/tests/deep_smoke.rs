@@ -202,7 +202,7 @@ fn results_take_only_finished_runs() {
     assert!(table.rows.iter().any(|r| r.gpi != r.random), "ε 0.03 must not act at random");
     for bad in [1.5, -0.1, f64::NAN] {
         let err = collect(&runs, &[0], 1, Some(bad)).unwrap_err().to_string();
-        assert!(err.contains("must lie in [0, 1]"), "{err}");
+        assert!(err.contains("the evaluation ε = ") && err.contains("is outside [0, 1]"), "{err}");
     }
 }
 

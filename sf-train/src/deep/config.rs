@@ -193,9 +193,7 @@ impl TrainConfig {
             }
         }
         for (name, e) in [("epsilon_train", self.epsilon_train), ("epsilon_test", self.epsilon_test)] {
-            if !(0.0..=1.0).contains(&e) {
-                return Err(format!("{name} = {e} is outside [0, 1]"));
-            }
+            check_epsilon(name, e)?;
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return Err("hidden must list at least one positive width".into());
@@ -215,6 +213,15 @@ impl TrainConfig {
                 self.lr + (end - self.lr) * frac
             }
         }
+    }
+}
+
+/// An exploration rate must be a probability (NaN is refused too); `name` says whose it is.
+pub fn check_epsilon(name: &str, e: f64) -> Result<(), String> {
+    if (0.0..=1.0).contains(&e) {
+        Ok(())
+    } else {
+        Err(format!("{name} = {e} is outside [0, 1]"))
     }
 }
 

@@ -7,6 +7,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::checkpoint::{read_meta, resolve};
+use super::config::check_epsilon;
 use super::eval::{evaluate, mean_return};
 use super::net::SfNet;
 use super::policy::{gpi_argmax, SfPolicy};
@@ -87,7 +88,7 @@ pub fn collect(
     epsilon: Option<f64>,
 ) -> anyhow::Result<TransferResults> {
     if let Some(e) = epsilon {
-        anyhow::ensure!((0.0..=1.0).contains(&e), "the evaluation ε must lie in [0, 1], got {e}");
+        check_epsilon("the evaluation ε", e).map_err(anyhow::Error::msg)?;
     }
     let mut rows = Vec::new();
     let mut walls = Vec::new();
