@@ -11,13 +11,16 @@ THUMB_TARGETS=(thumbv6m-none-eabi thumbv7m-none-eabi thumbv7em-none-eabihf)
 step "install toolchain pieces"
 rustup target add "${THUMB_TARGETS[@]}"
 rustup component add rustfmt clippy
-if ! command -v qemu-system-arm >/dev/null; then
-    # The HIL tests run the firmware under QEMU (Debian's qemu-system-arm).
+# The HIL tests run the firmware under QEMU (Debian's qemu-system-arm); the integer kernels build
+# C peers with the ARM GCC and newlib. `sf-train demo` checks for the same three packages.
+if ! command -v qemu-system-arm >/dev/null || ! command -v arm-none-eabi-gcc >/dev/null \
+    || ! { [ -f /usr/lib/arm-none-eabi/newlib/libc.a ] || [ -f /usr/lib/arm-none-eabi/lib/libc.a ]; }; then
     SUDO=$([ "$(id -u)" -eq 0 ] && echo "" || echo sudo)
     $SUDO apt-get update
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y qemu-system-arm
+    $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y qemu-system-arm gcc-arm-none-eabi libnewlib-arm-none-eabi
 fi
 qemu-system-arm --version | head -1
+arm-none-eabi-gcc --version | head -1
 
 step "format"
 cargo fmt --all --check
