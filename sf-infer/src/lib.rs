@@ -86,6 +86,7 @@ pub mod gpi;
 mod meta;
 pub mod mlp;
 pub mod model;
+pub mod peer_access;
 pub mod scratch;
 pub mod tabular;
 pub mod task;
