@@ -10,6 +10,9 @@
 # 62.5 on microbit. So these are instruction counts, not cycles: QEMU does not model wait
 # states, pipelines or the FPU's latencies.
 #
+# It also runs the CMSIS-NN peer (bench/cmsis-peer, needs gcc-arm-none-eabi) on each board and
+# appends its comparison, measured in the same firmware as sf-infer's decisions beside it.
+#
 # Usage: bench/mcu.sh            (writes bench/results/mcu.md and prints it)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -50,6 +53,31 @@ for v in "${variants[@]}"; do
     run "$name" "$board"
 done
 "$sf" inspect models/reacher.sfb --json >"$work/inspect.json"
+
+# --- CMSIS-NN peer (bench/cmsis-peer): sf-infer and CMSIS-NN timed in one firmware per board;
+# its report (bench/cmsis-peer/report.py) is appended to mcu.md below. --------------------------
+peer_tdir=$root/bench/cmsis-peer/target/bench-mcu
+# peer BOARD TARGET OPT: builds bench/cmsis-peer for BOARD with CMSIS-NN compiled at -OPT and
+# runs it once under QEMU; the firmware exits non-zero if the peer's outputs differ from sf-infer's.
+peer() {
+    (cd bench/cmsis-peer && SF_BLOB=$blob SF_GOLDEN=$root/$golden CMSIS_OPT=$3 CARGO_TARGET_DIR=$peer_tdir \
+        cargo build --release --quiet --target "$2" --no-default-features --features "board-$1")
+    local rc=0
+    timeout 1200 firmware-example/run-qemu.sh "$1" "$peer_tdir/$2/release/cmsis-peer" </dev/null \
+        >"$work/peer-$1-$3.txt" || rc=$?
+    if [ "$rc" != 0 ]; then
+        echo "mcu.sh: cmsis-peer on $1 (-$3) exited $rc:" >&2
+        grep -m5 '^X' "$work/peer-$1-$3.txt" >&2 || tail -3 "$work/peer-$1-$3.txt" >&2
+        exit 1
+    fi
+}
+for p in "mps2-an386 thumbv7em-none-eabihf O3" "lm3s6965evb thumbv7m-none-eabi O3" \
+    "microbit thumbv6m-none-eabi O3" "microbit thumbv6m-none-eabi Os"; do
+    read -r board target opt <<<"$p"
+    echo "building and running cmsis-peer on $board (CMSIS-NN -$opt) ..." >&2
+    peer "$board" "$target" "$opt"
+done
+# --- end of the CMSIS-NN peer runs ---------------------------------------------------------------
 
 mkdir -p bench/results
 python3 - "$work" "$(qemu-system-arm --version | head -1)" "$(rustc --version)" >"$work/mcu.md" <<'PY'
@@ -154,5 +182,7 @@ print("The f32 build still folds on SetTask (the protocol is unchanged); its dec
 print()
 print(f"Toolchain: {rustc}; {qemu}; `opt-level = \"s\"`, LTO, one codegen unit.")
 PY
+# CMSIS-NN peer section (exits non-zero on a missing run or a failed output check).
+python3 bench/cmsis-peer/report.py "$work" >>"$work/mcu.md"
 mv "$work/mcu.md" bench/results/mcu.md
 cat bench/results/mcu.md
