@@ -57,6 +57,7 @@ fn check_clean_run(r: &HilReport) {
     assert!(r.bit_exact);
     assert_eq!(r.timeouts, 0);
     assert!(r.ticks.median > 0 && r.ticks_unfolded.median > r.ticks.median, "folding must be cheaper");
+    check_instructions(r);
     let (flash, ram) = budget(r.board);
     assert!(
         r.flash_bytes <= flash,
@@ -65,6 +66,25 @@ fn check_clean_run(r: &HilReport) {
         r.flash_bytes
     );
     assert!(r.ram_bytes <= ram, "{}: RAM {} B over the budget {ram} B", r.board.name(), r.ram_bytes);
+}
+
+/// `instructions` in the JSON report: the tick medians × the board's instructions per tick
+/// (`firmware-example/src/board/ticks.rs`), with the blob's MACs beside them.
+fn check_instructions(r: &HilReport) {
+    let v = serde_json::to_value(r).unwrap();
+    let ipt = r.board.instructions_per_tick();
+    for (key, ticks) in
+        [("decision_folded", r.ticks), ("decision_unfolded", r.ticks_unfolded), ("fold", r.fold_ticks)]
+    {
+        let got = v["instructions"][key].as_f64().expect("instructions.<key> is a number");
+        assert_eq!(got, f64::from(ticks.median) * ipt, "instructions.{key}");
+        assert!(got > 0.0, "instructions.{key}");
+    }
+    let blob = std::fs::read(repo("models/reacher.sfb")).unwrap();
+    let model = sf_infer::Model::from_bytes(&blob).unwrap();
+    assert_eq!(v["macs"]["folded"].as_u64(), Some(model.macs_per_decision_folded() as u64));
+    assert_eq!(v["macs"]["unfolded"].as_u64(), Some(model.macs_per_decision() as u64));
+    assert!(r.instructions.decision_folded < r.instructions.decision_unfolded);
 }
 
 #[test]

@@ -3,6 +3,7 @@
 //! is checked against `sf-infer` run on the host for the same blob and input.
 
 pub mod elf;
+pub mod instructions;
 pub mod link;
 
 use std::path::{Path, PathBuf};
@@ -240,6 +241,10 @@ pub struct HilReport {
     pub ticks_unfolded: Spread,
     /// SysTick ticks per `SetTask` (the fold).
     pub fold_ticks: Spread,
+    /// The three medians above in instructions (ticks × the board's instructions per tick).
+    pub instructions: instructions::Instructions,
+    /// MACs per folded and unfolded decision, beside `instructions`.
+    pub macs: instructions::Macs,
     /// Golden decisions checked (folded + unfolded) and how many differed.
     pub golden_checked: usize,
     /// Golden mismatches.
@@ -526,15 +531,19 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
         DeviceMsg::Stats { stack_peak_bytes, .. } => stack_peak_bytes,
         other => anyhow::bail!("expected Stats, got {other:?}"),
     };
+    let (ticks, ticks_unfolded, fold_ticks) =
+        (Spread::of(&ticks), Spread::of(&unfolded_ticks), Spread::of(&fold_ticks));
     Ok(HilReport {
         board: o.board,
         bit_exact: mismatches == 0 && golden_mismatches == 0 && returns_equal,
         tasks,
         decisions,
         mismatches,
-        ticks: Spread::of(&ticks),
-        ticks_unfolded: Spread::of(&unfolded_ticks),
-        fold_ticks: Spread::of(&fold_ticks),
+        ticks,
+        ticks_unfolded,
+        fold_ticks,
+        instructions: instructions::Instructions::of(o.board, &ticks, &ticks_unfolded, &fold_ticks),
+        macs: instructions::Macs::of(&model),
         golden_checked,
         golden_mismatches,
         flash_bytes: sizes.flash,
