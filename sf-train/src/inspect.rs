@@ -132,14 +132,129 @@ fn fill(bytes: &[u8], r: &mut FileReport) {
     );
 }
 
-/// Human-readable lines for one report.
+/// Human-readable lines for one report: what the blob is, then one labelled line per aspect.
 pub fn render(r: &FileReport) -> String {
-    let mut s = format!("{}: {}\n", r.path, if r.valid { "valid" } else { "INVALID" });
+    let d = &r.details;
+    let num = |v: &Value| v.as_u64().map_or_else(|| v.to_string(), |n| n.to_string());
+    let get = |v: &Value, k: &str| v.get(k).map(num).unwrap_or_else(|| "?".into());
+    let kind = d.get("kind").and_then(Value::as_str).map(|k| format!(" {k} blob")).unwrap_or_default();
+    let mut s = format!("{}: {}{kind}\n", r.path, if r.valid { "valid" } else { "INVALID" });
+    let mut line = |label: &str, text: String| s += &format!("  {label:<16}{text}\n");
     if let Some(e) = &r.error {
-        s += &format!("  error: {e}\n");
+        line("error", e.clone());
     }
-    for (k, v) in &r.details {
-        s += &format!("  {k}: {v}\n");
+    if let Some(b) = d.get("flash_bytes") {
+        line("flash", format!("{} B", num(b)));
+    }
+    if let Some(h) = d.get("header") {
+        line(
+            "header",
+            format!(
+                "magic {}, version {}, kind byte {}, declared length {} B",
+                h.get("magic").and_then(Value::as_str).unwrap_or("?"),
+                get(h, "version"),
+                get(h, "kind_byte"),
+                get(h, "declared_len")
+            ),
+        );
+    }
+    if let Some(c) = d.get("crc") {
+        let ok = c.get("ok").and_then(Value::as_bool).unwrap_or(false);
+        let stored = c.get("stored").and_then(Value::as_str).unwrap_or("?");
+        let computed = c.get("computed").and_then(Value::as_str).unwrap_or("?");
+        line(
+            "CRC-32",
+            if ok {
+                format!("ok ({stored})")
+            } else {
+                format!("MISMATCH: stored {stored}, computed {computed}")
+            },
+        );
+    }
+    if let Some(x) = d.get("dims") {
+        let mut t = format!(
+            "{} policies × {} actions × {} features",
+            get(x, "policies"),
+            get(x, "actions"),
+            get(x, "features")
+        );
+        if x.get("states").is_some() {
+            t += &format!(", {} states", get(x, "states"));
+        }
+        if x.get("inputs").is_some() {
+            let hidden: Vec<String> = x
+                .get("hidden")
+                .and_then(Value::as_array)
+                .map(|h| h.iter().map(num).collect())
+                .unwrap_or_default();
+            t += &format!(
+                "; {} inputs, hidden {}, {} trunk",
+                get(x, "inputs"),
+                hidden.join("-"),
+                x.get("layout").and_then(Value::as_str).unwrap_or("?")
+            );
+        }
+        line("dims", t);
+    }
+    if let Some(q) = d.get("quant") {
+        let mut t = format!(
+            "ψ Q.{}, w Q.{}, Q Q.{}",
+            get(q, "psi_frac_bits"),
+            get(q, "w_frac_bits"),
+            get(q, "q_frac_bits")
+        );
+        if q.get("obs_frac_bits").is_some() {
+            let n = q.get("inputs").and_then(Value::as_array).map_or(0, Vec::len);
+            t += &format!(", observation Q.{}; {n} per-input int8 quantizers", get(q, "obs_frac_bits"));
+        }
+        line("fixed point", t);
+    }
+    if let Some(m) = d.get("ram_bytes") {
+        line(
+            "RAM (buffers)",
+            format!(
+                "scratch {} B + task {} B = {} B unfolded; scratch + folded task {} B = {} B folded",
+                get(m, "scratch"),
+                get(m, "task"),
+                get(m, "unfolded_total"),
+                get(m, "folded_task"),
+                get(m, "folded_total")
+            ),
+        );
+        line("", "(the firmware's stack peak and I/O buffers come on top)".into());
+    }
+    if let Some(m) = d.get("macs_per_decision") {
+        line("MACs/decision", format!("{} unfolded, {} folded", get(m, "unfolded"), get(m, "folded")));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn text_mode_labels_every_aspect_in_words() {
+        let r = inspect_bytes("missing-file", &[]);
+        let t = render(&r);
+        assert!(t.starts_with("missing-file: INVALID\n"), "{t}");
+        assert!(t.contains("  error"), "{t}");
+        let blob = sf_train_seed_blob();
+        let t = render(&inspect_bytes("seed.sfb", &blob));
+        for want in [
+            "seed.sfb: valid tabular blob",
+            "CRC-32          ok (",
+            "dims            2 policies × 2 actions × 6 features, 4 states",
+            "MACs/decision",
+        ] {
+            assert!(t.contains(want), "{want:?} not in\n{t}");
+        }
+        assert!(!t.contains('{'), "no JSON fragments in text mode:\n{t}");
+    }
+
+    fn sf_train_seed_blob() -> Vec<u8> {
+        let mdp = crate::tabular::mdp::Mdp::from_json_str(crate::demo::SEED_MDP_JSON)
+            .unwrap_or_else(|e| panic!("{e}"));
+        crate::tabular::export::export_tabular(&mdp).unwrap_or_else(|e| panic!("{e}")).0
+    }
 }

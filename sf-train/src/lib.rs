@@ -3,6 +3,7 @@
 //! - [`tabular`]: exact, TD and Monte-Carlo SFs, value iteration, GPI and its bound, w and φ
 //!   regression, export to `sf-infer` tabular blobs, the four-room demo.
 //! - [`demo`]: the main job on built-in defaults.
+//! - [`setup`]: what the hardware-in-the-loop step needs beyond Rust, checked or installed first.
 
 pub mod deep;
 pub mod demo;
@@ -12,4 +13,5 @@ pub mod inspect;
 pub mod plot;
 pub mod quant;
 pub mod reacher;
+pub mod setup;
 pub mod tabular;

@@ -12,8 +12,22 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+/// What the exit status means; printed at the end of `sf-train --help`.
+const EXIT_STATUS: &str = "\
+Exit status:
+  0  success
+  1  error: bad input, a missing or malformed file, a failed build or I/O
+  2  usage error: an unknown flag or a bad value (from the argument parser)
+  3  the command ran, but a check it reports failed: a GPI bound (tabular gpi|learn|export),
+     bit-exactness on the device (hil), or a required line of the demo's summary";
+
 #[derive(Parser)]
-#[command(name = "sf-train", version, about = "Successor features and GPI: train, quantize, export, test")]
+#[command(
+    name = "sf-train",
+    version,
+    about = "Successor features and GPI: train, quantize, export, test",
+    after_help = EXIT_STATUS
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -30,84 +44,23 @@ enum Command {
         #[arg(long, value_enum, default_value = "mps2-an386")]
         board: sf_train::hil::Board,
         /// Episodes per test task (quantization report and HIL).
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = commands::positive)]
         episodes: usize,
+        /// Do not install missing pieces (thumb target, QEMU, ARM GCC); fail naming them instead.
+        #[arg(long)]
+        no_install: bool,
     },
     /// Tabular SFs on a finite MDP: exact GPI transfer, SF learning, export.
     #[command(subcommand)]
     Tabular(commands::tabular::Tabular),
-    /// The two-joint reacher on rapier2d: rollouts and renders.
+    /// The two-joint reacher on rapier2d: simulate, train SF-DQN and DQN, evaluate, export.
     #[command(subcommand)]
     Reacher(commands::reacher::ReacherCmd),
-    /// Quantize an SF-DQN checkpoint to an int8 sf-infer blob (post-training quantization).
-    Export {
-        /// A checkpoint directory, or a run directory (its latest checkpoint).
-        #[arg(long)]
-        checkpoint: PathBuf,
-        /// The blob to write.
-        #[arg(long, default_value = "models/reacher.sfb")]
-        out: PathBuf,
-        /// Calibration states, from rollouts on the training tasks.
-        #[arg(long, default_value_t = 4096)]
-        calib: usize,
-        /// Seed of the calibration and report rollouts.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Fractional bits of w in the blob (|w| must stay below 2^(15−f)).
-        #[arg(long, default_value_t = 12)]
-        w_frac_bits: u8,
-        /// Print the quantization report (held-out states, test tasks).
-        #[arg(long)]
-        report: bool,
-        /// Print the report as JSON.
-        #[arg(long)]
-        json: bool,
-        /// Held-out states for the report.
-        #[arg(long, default_value_t = 2048)]
-        held_out: usize,
-        /// Greedy episodes per test task for the report's returns.
-        #[arg(long, default_value_t = 16)]
-        episodes: usize,
-        /// Also write golden vectors (decisions of sf-infer on fixed inputs) to this file.
-        #[arg(long)]
-        golden: Option<PathBuf>,
-        /// Observations in the golden vectors.
-        #[arg(long, default_value_t = 32)]
-        golden_obs: usize,
-    },
+    /// Old spelling of `sf-train reacher export`, kept for one release.
+    #[command(hide = true)]
+    Export(commands::export::ExportCli),
     /// Hardware-in-the-loop: the reacher on the host drives the firmware in QEMU over its UART.
-    Hil {
-        /// The emulated board.
-        #[arg(long, value_enum, default_value = "mps2-an386")]
-        board: sf_train::hil::Board,
-        /// The blob to embed (and to check against on the host).
-        #[arg(long, default_value = "models/reacher.sfb")]
-        blob: PathBuf,
-        /// A firmware ELF built with that blob; by default it is built now.
-        #[arg(long)]
-        elf: Option<PathBuf>,
-        /// Golden vectors to replay on the device (folded and unfolded).
-        #[arg(long)]
-        golden: Option<PathBuf>,
-        /// Episodes per task.
-        #[arg(long, default_value_t = 1)]
-        episodes: usize,
-        /// Steps per episode (at most the episode length, 100).
-        #[arg(long, default_value_t = 100)]
-        steps: usize,
-        /// Seed of the episode starts.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// A task w (12 comma-separated values); repeat for several. Default: the 8 test tasks.
-        #[arg(long = "w")]
-        ws: Vec<String>,
-        /// Timeout per answer (ms).
-        #[arg(long, default_value_t = 5000)]
-        timeout_ms: u64,
-        /// JSON output.
-        #[arg(long)]
-        json: bool,
-    },
+    Hil(commands::hil::HilCli),
     /// Show what blobs hold and cost; exits non-zero if any is invalid.
     Inspect {
         /// Blob files.
@@ -119,59 +72,71 @@ enum Command {
     },
 }
 
+/// `e` and its causes, each printed once: a cause whose text the message already holds (a
+/// `thiserror` message that embeds its source) is not repeated.
+fn render_error(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for cause in e.chain() {
+        let c = cause.to_string();
+        if msg.contains(&c) {
+            continue;
+        }
+        if !msg.is_empty() {
+            msg.push_str(": ");
+        }
+        msg.push_str(&c);
+    }
+    msg
+}
+
 fn main() -> ExitCode {
     let result = match Cli::parse().command {
-        Command::Demo { out, board, episodes } => commands::demo(&out, board, episodes),
+        Command::Demo { out, board, episodes, no_install } => {
+            commands::demo(&out, board, episodes, no_install)
+        }
         Command::Tabular(t) => commands::tabular::run(t),
         Command::Reacher(r) => commands::reacher::run(r),
-        Command::Export {
-            checkpoint,
-            out,
-            calib,
-            seed,
-            w_frac_bits,
-            report,
-            json,
-            held_out,
-            episodes,
-            golden,
-            golden_obs,
-        } => commands::export::export(
-            &checkpoint,
-            &out,
-            &commands::export::ExportArgs {
-                calib,
-                seed,
-                w_frac_bits,
-                report,
-                json,
-                held_out,
-                episodes,
-                golden,
-                golden_obs,
-            },
-        ),
-        Command::Inspect { files, json } => commands::export::inspect(&files, json),
-        Command::Hil { board, blob, elf, golden, episodes, steps, seed, ws, timeout_ms, json } => {
-            commands::hil::hil(&commands::hil::HilArgs {
-                board,
-                blob,
-                elf,
-                golden,
-                episodes,
-                steps,
-                seed,
-                ws,
-                timeout_ms,
-                json,
-            })
+        Command::Export(a) => {
+            eprintln!("note: `sf-train export` is now `sf-train reacher export`");
+            commands::export::export(&a)
         }
+        Command::Inspect { files, json } => commands::export::inspect(&files, json),
+        Command::Hil(a) => commands::hil::hil(&a),
     };
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", render_error(&e));
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cause_the_message_already_holds_is_printed_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file or directory (os error 2)");
+        let e = sf_train::tabular::mdp::MdpError::Io { path: "nope.json".into(), source: io };
+        let msg = render_error(&anyhow::Error::new(e));
+        assert_eq!(msg, "cannot read nope.json: No such file or directory (os error 2)");
+        // A context over a plain cause keeps both.
+        let e = anyhow::anyhow!("disk full").context("writing out/x.sfb");
+        assert_eq!(render_error(&e), "writing out/x.sfb: disk full");
+    }
+
+    #[test]
+    fn the_cli_is_well_formed() {
+        use clap::CommandFactory;
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn check_failures_have_their_own_exit_status() {
+        assert_eq!(commands::exit_for(false), ExitCode::from(3));
+        assert_eq!(commands::exit_for(true), ExitCode::SUCCESS);
+        assert!(EXIT_STATUS.contains("3  the command ran, but a check it reports failed"));
     }
 }

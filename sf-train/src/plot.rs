@@ -1,28 +1,73 @@
 //! PNG plots with plotters, for the places where people would rather look than read.
+//!
+//! Every legend sits in a strip below the chart, never over the data, and integer-valued axes
+//! (steps, task indices) are labelled as integers.
 
 use std::path::Path;
 
+use plotters::coord::Shift;
 use plotters::prelude::*;
 
-/// The legend style every chart of the project uses: a framed, translucent box at `pos`.
-pub fn draw_legend<'a, DB: DrawingBackend + 'a>(
-    chart: &mut ChartContext<
-        'a,
-        DB,
-        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
-    >,
-    pos: SeriesLabelPosition,
+/// How a legend entry is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mark {
+    /// A filled square (bars, training targets).
+    Square,
+    /// A line (series, paths).
+    Line,
+    /// A filled dot (test targets).
+    Dot,
+    /// An open ring (a commanded target).
+    Ring,
+    /// A cross (an end point).
+    Cross,
+}
+
+/// Height in pixels of a legend strip holding `entries` entries in a `width`-pixel image.
+pub fn legend_height(entries: usize, width: u32) -> u32 {
+    let per_row = (width / 240).max(1) as usize;
+    (entries.div_ceil(per_row) as u32) * 24 + 12
+}
+
+/// Draws `entries` left to right (wrapping) in `area`, a strip of its own below the chart.
+pub fn legend_strip<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[(String, RGBAColor, Mark)],
 ) -> anyhow::Result<()>
 where
     DB::ErrorType: 'static,
 {
-    chart
-        .configure_series_labels()
-        .position(pos)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| anyhow::anyhow!("drawing the legend: {e}"))
+    let (w, _) = area.dim_in_pixel();
+    let per_row = (w / 240).max(1) as usize;
+    let col = (w as usize / per_row) as i32;
+    let font = ("sans-serif", 16).into_font();
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("drawing the legend: {e}");
+    for (i, (label, color, mark)) in entries.iter().enumerate() {
+        let (x, y) = (16 + (i % per_row) as i32 * col, 14 + (i / per_row) as i32 * 24);
+        let c = *color;
+        match mark {
+            Mark::Square => {
+                area.draw(&Rectangle::new([(x, y - 6), (x + 12, y + 6)], c.filled())).map_err(e)?
+            }
+            Mark::Line => {
+                area.draw(&PathElement::new(vec![(x - 4, y), (x + 18, y)], c.stroke_width(3))).map_err(e)?
+            }
+            Mark::Dot => area.draw(&Circle::new((x + 6, y), 6, c.filled())).map_err(e)?,
+            Mark::Ring => area.draw(&Circle::new((x + 6, y), 7, c.stroke_width(2))).map_err(e)?,
+            Mark::Cross => area.draw(&Cross::new((x + 6, y), 6, c.stroke_width(2))).map_err(e)?,
+        }
+        area.draw(&Text::new(label.clone(), (x + 26, y - 8), font.clone())).map_err(e)?;
+    }
+    Ok(())
+}
+
+/// An axis label for `x` when the axis counts things: the integer, or nothing between integers.
+pub fn integer_label(x: f64) -> String {
+    if (x - x.round()).abs() < 1e-9 {
+        format!("{}", x.round() as i64)
+    } else {
+        String::new()
+    }
 }
 
 /// One named line of `(x, y)` points.
@@ -33,7 +78,8 @@ pub struct Series<'a> {
     pub points: Vec<(f64, f64)>,
 }
 
-/// Draws line series on one chart and writes it as a PNG.
+/// Draws line series on one chart and writes it as a PNG. When every x is an integer the x
+/// axis is labelled with integers only.
 pub fn line_chart(
     path: &Path,
     title: &str,
@@ -43,7 +89,7 @@ pub fn line_chart(
 ) -> anyhow::Result<()> {
     let pts = series.iter().flat_map(|s| s.points.iter());
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for &(x, y) in pts {
+    for &(x, y) in pts.clone() {
         x0 = x0.min(x);
         x1 = x1.max(x);
         y0 = y0.min(y);
@@ -52,47 +98,81 @@ pub fn line_chart(
     if x0 > x1 {
         anyhow::bail!("nothing to plot for {}", path.display());
     }
+    let integer_x = pts.clone().all(|&(x, _)| x.fract() == 0.0);
     let pad = ((y1 - y0) * 0.05).max(1e-9);
-    let root = BitMapBackend::new(path, (900, 540)).into_drawing_area();
+    let (width, height) = (900, 540);
+    let strip = legend_height(series.len(), width);
+    let root = BitMapBackend::new(path, (width, height + strip)).into_drawing_area();
     root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
+    let (top, bottom) = root.split_vertically(height);
+    let mut chart = ChartBuilder::on(&top)
         .caption(title, ("sans-serif", 24))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
         .build_cartesian_2d(x0..x1.max(x0 + 1e-9), (y0 - pad)..(y1 + pad))?;
-    chart.configure_mesh().x_desc(x_label).y_desc(y_label).draw()?;
+    let span = x1 - x0;
+    let mut mesh = chart.configure_mesh();
+    mesh.x_desc(x_label).y_desc(y_label);
+    if integer_x {
+        // Integer ticks: no more labels than integers in the range.
+        mesh.x_labels((span as usize + 1).min(10)).x_label_formatter(&|x| integer_label(*x));
+    }
+    mesh.draw()?;
+    let mut entries = Vec::new();
     for (i, s) in series.iter().enumerate() {
         let color = Palette99::pick(i).to_rgba();
-        chart
-            .draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(2)))?
-            .label(s.label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        chart.draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(2)))?;
+        entries.push((s.label.to_string(), color, Mark::Line));
     }
-    draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+    legend_strip(&bottom, &entries)?;
     root.present()?;
     Ok(())
 }
 
-/// A grouped bar chart: one group per category, one bar per series.
+/// One series of a grouped bar chart: a value per category and, optionally, the spread to
+/// draw as an error bar (± that much, e.g. the standard deviation across seeds).
+pub struct Bars<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// One value per category.
+    pub values: Vec<f64>,
+    /// One half-width per category, or none.
+    pub errors: Option<Vec<f64>>,
+}
+
+/// A grouped bar chart: one group per category, one bar per series, error bars where given.
 pub fn grouped_bars(
     path: &Path,
     title: &str,
     y_label: &str,
     categories: &[String],
-    series: &[(&str, Vec<f64>)],
+    series: &[Bars<'_>],
 ) -> anyhow::Result<()> {
-    let root = BitMapBackend::new(path, (1000, 540)).into_drawing_area();
+    let (width, height) = (1000, 540);
+    let strip = legend_height(series.len(), width);
+    let root = BitMapBackend::new(path, (width, height + strip)).into_drawing_area();
     root.fill(&WHITE)?;
-    let vals = series.iter().flat_map(|s| s.1.iter().copied());
-    let (lo, hi) = vals.fold((0.0f64, 1.0f64), |(a, b), v| (a.min(v), b.max(v)));
+    let (top, bottom) = root.split_vertically(height);
+    let (mut lo, mut hi) = (0.0f64, f64::MIN);
+    for s in series {
+        for (i, &v) in s.values.iter().enumerate() {
+            let e = s.errors.as_ref().and_then(|e| e.get(i)).copied().unwrap_or(0.0);
+            lo = lo.min(v - e);
+            hi = hi.max(v + e);
+        }
+    }
+    if hi == f64::MIN {
+        anyhow::bail!("nothing to plot for {}", path.display());
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9);
     let n = categories.len();
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(&top)
         .caption(title, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..n as f64, (lo - 0.05)..(hi * 1.25))?;
+        .build_cartesian_2d(0.0..n as f64, (lo.min(0.0) - pad)..(hi + pad))?;
     let cats = categories.to_vec();
     chart
         .configure_mesh()
@@ -108,18 +188,70 @@ pub fn grouped_bars(
         })
         .y_desc(y_label)
         .draw()?;
-    let width = 0.8 / series.len() as f64;
-    for (si, (label, v)) in series.iter().enumerate() {
+    let width = 0.8 / series.len().max(1) as f64;
+    let mut entries = Vec::new();
+    for (si, s) in series.iter().enumerate() {
         let color = Palette99::pick(si).to_rgba();
-        chart
-            .draw_series(v.iter().enumerate().map(|(i, &y)| {
-                let x0 = i as f64 + 0.1 + si as f64 * width;
-                Rectangle::new([(x0, 0.0), (x0 + width * 0.95, y)], color.filled())
-            }))?
-            .label(*label)
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
+        let x_of = |i: usize| i as f64 + 0.1 + si as f64 * width;
+        chart.draw_series(
+            s.values
+                .iter()
+                .enumerate()
+                .map(|(i, &y)| Rectangle::new([(x_of(i), 0.0), (x_of(i) + width * 0.95, y)], color.filled())),
+        )?;
+        if let Some(errors) = &s.errors {
+            chart.draw_series(s.values.iter().zip(errors).enumerate().map(|(i, (&y, &e))| {
+                ErrorBar::new_vertical(x_of(i) + width * 0.475, y - e, y, y + e, BLACK.stroke_width(2), 8)
+            }))?;
+        }
+        let label = match &s.errors {
+            Some(_) => format!("{} (bar: ± sd)", s.label),
+            None => s.label.to_string(),
+        };
+        entries.push((label, color, Mark::Square));
     }
-    draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+    legend_strip(&bottom, &entries)?;
     root.present()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counting_axes_are_labelled_with_integers_only() {
+        assert_eq!(integer_label(350000.0), "350000");
+        assert_eq!(integer_label(2.0), "2");
+        assert_eq!(integer_label(2.5), "");
+        assert_eq!(integer_label(-3.0), "-3");
+    }
+
+    #[test]
+    fn the_legend_strip_grows_with_its_entries() {
+        assert!(legend_height(8, 900) > legend_height(2, 900));
+        assert_eq!(legend_height(3, 1000), legend_height(1, 1000));
+    }
+
+    #[test]
+    fn charts_are_written_and_empty_ones_refused() {
+        let dir = std::env::temp_dir().join(format!("sf-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap_or_default();
+        let bars = dir.join("bars.png");
+        let cats: Vec<String> = (0..3).map(|k| format!("target {k}")).collect();
+        grouped_bars(
+            &bars,
+            "t",
+            "y",
+            &cats,
+            &[Bars { label: "a", values: vec![0.5, 0.9, 1.0], errors: Some(vec![0.1, 0.05, 0.0]) }],
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(std::fs::read(&bars).map(|b| b[..4].to_vec()).unwrap_or_default(), b"\x89PNG");
+        let empty: Vec<(f64, f64)> = Vec::new();
+        assert!(
+            line_chart(&dir.join("l.png"), "t", "x", "y", &[Series { label: "s", points: empty }]).is_err()
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -140,6 +140,26 @@ fn a_resumed_run_reports_only_its_own_steps_and_updates() {
 }
 
 #[test]
+fn a_logged_run_prints_plain_progress_lines() {
+    // stderr is a pipe here, as in a log file: indicatif would draw nothing.
+    let dir = run_dir("progress-lines");
+    let mut t = Trainer::new(tiny(), Objective::train_targets(), &dir, "test".into()).unwrap();
+    t.train(Some(1800), |_| {}).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_sf-train"))
+        .args(["reacher", "train", "--out", dir.to_str().unwrap(), "--resume"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("step ")).collect();
+    // Every 120 steps (a twentieth of 2400) from the resumed 1800, and the last.
+    assert_eq!(lines.len(), 5, "{err}");
+    assert!(lines[0].starts_with("step 1920/2400 (80 %"), "{err}");
+    assert!(lines[4].starts_with("step 2400/2400 (100 %"), "{err}");
+    assert!(lines.iter().all(|l| l.contains(" loss ") && !l.contains("NaN")), "{err}");
+}
+
+#[test]
 fn a_nan_loss_stops_training_naming_the_step_and_keeps_the_checkpoint() {
     let dir = run_dir("nan");
     let mut t = Trainer::new(tiny(), Objective::train_targets(), &dir, "test".into()).unwrap();

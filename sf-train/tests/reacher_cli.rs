@@ -60,7 +60,7 @@ fn render_writes_a_png_and_bad_targets_are_errors() {
     let bad =
         run(&["reacher", "dqn", "--task", "12", "--config", "configs/smoke.toml", "--out", "/tmp/never"]);
     assert!(!bad.status.success());
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("--task 12: there are 12 targets"));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--target 12: there are 12 targets"));
     // A wrong w length is refused before any firmware is built or QEMU started.
     let elf = std::env::temp_dir().join("no-such.elf");
     let bad = run(&["hil", "--elf", elf.to_str().unwrap(), "--w", "1,0,0"]);

@@ -4,21 +4,22 @@ use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use sf_train::deep::config::TrainConfig;
 use sf_train::deep::eval::evaluate;
 use sf_train::deep::sfdqn::{one_hot, Objective, Settle, Trainer};
 use sf_train::reacher::config::{FEATURES, TEST_TARGETS};
 
-fn bar(total: usize) -> ProgressBar {
-    ProgressBar::new(total as u64).with_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    )
+use super::progress::{loss, Progress};
+
+/// Steps (or updates) between two plain progress lines when stderr is not a terminal: every
+/// 10 000, or a twentieth of a shorter run.
+fn log_every(total: usize) -> usize {
+    (total / 20).clamp(1, 10_000)
 }
 
 fn load_config(path: &Path, seed: Option<u64>) -> anyhow::Result<TrainConfig> {
-    let mut cfg = TrainConfig::from_file(path)?;
+    let path = super::resolve_input(path, "--config")?;
+    let mut cfg = TrainConfig::from_file(&path)?;
     if let Some(s) = seed {
         cfg.seed = s;
     }
@@ -37,22 +38,18 @@ fn single_thread() {
 
 fn run_trainer(mut t: Trainer, quiet: bool) -> anyhow::Result<ExitCode> {
     single_thread();
-    let pb = bar(t.total_steps());
-    if quiet {
-        pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
-    pb.set_position(t.step as u64);
+    let mut pb = Progress::new(t.total_steps(), log_every(t.total_steps()), "step", quiet);
+    pb.start_at(t.step);
     let started = std::time::Instant::now();
     // A resumed run reports what this process did, not the counters it inherited.
     let (first, first_updates) = (t.step, t.updates);
     let result = t.train(None, |p| {
-        if p.step % 100 == 0 || p.step == p.total {
-            pb.set_position(p.step as u64);
+        pb.update(p.step, || {
             let eval = p.eval_return.map(|r| format!("{r:.1}")).unwrap_or_else(|| "–".into());
-            pb.set_message(format!("task {} loss {:.2e} ε {:.2} eval {}", p.task, p.loss, p.epsilon, eval));
-        }
+            format!("task {} loss {} ε {:.2} eval {}", p.task, loss(p.loss), p.epsilon, eval)
+        });
     });
-    pb.finish_and_clear();
+    pb.finish();
     let dir = result?;
     let secs = started.elapsed().as_secs_f64();
     let (steps, updates) = (t.step - first, t.updates - first_updates);
@@ -96,27 +93,21 @@ pub fn settle(
     quiet: bool,
 ) -> anyhow::Result<ExitCode> {
     single_thread();
-    anyhow::ensure!(!out.exists(), "{} exists; settling writes a new run directory", out.display());
-    anyhow::ensure!(updates > 0, "--updates must be at least 1");
+    anyhow::ensure!(!out.exists(), "--out {} exists; settling writes a new run directory", out.display());
+    anyhow::ensure!(updates > 0, "--updates 0: give at least 1");
     let dir = sf_train::deep::checkpoint::resolve(run)?;
     let first = sf_train::deep::checkpoint::read_meta(&dir)?.command;
     let command = format!("{first} && {}", std::env::args().collect::<Vec<_>>().join(" "));
     let mut t = Trainer::resume(run, command).with_context(|| format!("reading {}", run.display()))?;
     t.relocate(out);
-    let pb = bar(updates);
-    if quiet {
-        pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
+    let mut pb = Progress::new(updates, log_every(updates), "update", quiet);
     let started = std::time::Instant::now();
     let mut ema = f64::NAN;
     t.settle(updates, targets, |u, l| {
         ema = if ema.is_finite() { 0.99 * ema + 0.01 * l } else { l };
-        if u % 100 == 0 || u == updates {
-            pb.set_position(u as u64);
-            pb.set_message(format!("settling, loss {ema:.2e}"));
-        }
+        pb.update(u, || format!("settling, loss {}", loss(ema)));
     })?;
-    pb.finish_and_clear();
+    pb.finish();
     let secs = started.elapsed().as_secs_f64();
     let dir = t.checkpoint(started)?;
     println!("settled {} with {updates} updates in {secs:.0} s; checkpoint {}", run.display(), dir.display());
@@ -131,7 +122,7 @@ pub fn dqn(
     seed: Option<u64>,
     quiet: bool,
 ) -> anyhow::Result<ExitCode> {
-    anyhow::ensure!(task < FEATURES, "--task {task}: there are {FEATURES} targets, 0..=11");
+    anyhow::ensure!(task < FEATURES, "--target {task}: there are {FEATURES} targets, 0..=11");
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let t = Trainer::new(load_config(config, seed)?, Objective::Dqn(one_hot(task)), out, command)?;
     run_trainer(t, quiet)
@@ -159,7 +150,8 @@ pub fn eval(
 ) -> anyhow::Result<ExitCode> {
     use sf_train::deep::eval::{learn_w, mean_return};
     use sf_train::deep::policy::gpi_argmax;
-    anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
+    anyhow::ensure!(episodes > 0, "--episodes 0: give at least 1");
+    let checkpoint = &super::resolve_input(checkpoint, "--run")?;
     let (policy, meta) = sf_train::deep::results::load_policy(checkpoint)?;
     anyhow::ensure!(
         meta.kind == "sfdqn",
@@ -234,34 +226,40 @@ pub fn results(
     out: &Path,
 ) -> anyhow::Result<ExitCode> {
     use sf_train::deep::results::{collect, load_policy};
-    use sf_train::plot::{grouped_bars, line_chart, Series};
+    use sf_train::plot::{grouped_bars, line_chart, Bars, Series};
     let seeds: Vec<u64> = seeds
         .split(',')
         .map(|s| s.trim().parse().with_context(|| format!("--seeds: {s:?}")))
         .collect::<anyhow::Result<_>>()?;
     let r = collect(runs, &seeds, episodes, epsilon)?;
-    std::fs::create_dir_all(out)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating --out {}", out.display()))?;
     std::fs::write(out.join("reacher-transfer.json"), serde_json::to_string_pretty(&r)?)?;
-    // Bar chart: mean over seeds per test target.
+    // Bar chart: mean over seeds per test target, with the seeds' standard deviation.
     let cats: Vec<String> = TEST_TARGETS.iter().map(|k| format!("target {k}")).collect();
-    let mean_of = |f: &dyn Fn(&sf_train::deep::results::Row) -> f64| -> Vec<f64> {
+    let stats_of = |f: &dyn Fn(&sf_train::deep::results::Row) -> f64| -> (Vec<f64>, Vec<f64>) {
         TEST_TARGETS
             .iter()
             .map(|&k| {
                 let v: Vec<f64> = r.rows.iter().filter(|x| x.target == k).map(f).collect();
-                v.iter().sum::<f64>() / v.len() as f64
+                let n = v.len().max(1) as f64;
+                let mean = v.iter().sum::<f64>() / n;
+                let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+                (mean, var.sqrt())
             })
-            .collect()
+            .unzip()
     };
+    let (gpi, gpi_sd) = stats_of(&|x| x.normalized_gpi);
+    let (src, src_sd) = stats_of(&|x| x.normalized_best_source);
+    let spread = |sd: Vec<f64>| (seeds.len() > 1).then_some(sd);
     grouped_bars(
         &out.join("reacher-zero-shot.png"),
         &format!("Zero-shot return on the test targets, normalized (random 0, DQN 1), {} seeds", seeds.len()),
         "normalized return",
         &cats,
         &[
-            ("SF-DQN + GPI (zero-shot)", mean_of(&|x| x.normalized_gpi)),
-            ("best single source", mean_of(&|x| x.normalized_best_source)),
-            ("DQN on the task", vec![1.0; TEST_TARGETS.len()]),
+            Bars { label: "SF-DQN + GPI (zero-shot)", values: gpi, errors: spread(gpi_sd) },
+            Bars { label: "best single source", values: src, errors: spread(src_sd) },
+            Bars { label: "DQN on the task", values: vec![1.0; TEST_TARGETS.len()], errors: None },
         ],
     )?;
     // Learning curves per training task, seed 0.

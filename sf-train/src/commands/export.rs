@@ -7,16 +7,42 @@ use anyhow::Context;
 use sf_train::quant::ptq::PtqOptions;
 use sf_train::quant::{export_checkpoint, export_report, golden_vectors, ExportOptions};
 
-/// Options of `export` beyond the checkpoint and the output.
-pub struct ExportArgs {
+/// `sf-train reacher export` (and its old spelling `sf-train export`).
+#[derive(clap::Args)]
+pub struct ExportCli {
+    /// A run directory (its newest checkpoint) or one checkpoint directory, e.g.
+    /// models/reacher-ckpt.
+    #[arg(long = "run", visible_alias = "checkpoint", value_name = "DIR")]
+    pub run: PathBuf,
+    /// The blob to write (required: nothing is written into models/ unless named).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Calibration states, from rollouts on the training tasks.
+    #[arg(long, default_value_t = 4096, value_parser = super::positive)]
     pub calib: usize,
+    /// Seed of the calibration and report rollouts.
+    #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Fractional bits of w in the blob, 0..=15 (|w| must stay below 2^(15−f)).
+    #[arg(long, default_value_t = 12, value_parser = clap::value_parser!(u8).range(0..=15))]
     pub w_frac_bits: u8,
+    /// Print the quantization report (held-out states, test tasks).
+    #[arg(long)]
     pub report: bool,
+    /// Print the report as JSON.
+    #[arg(long)]
     pub json: bool,
+    /// Held-out states for the report.
+    #[arg(long, default_value_t = 2048, value_parser = super::positive)]
     pub held_out: usize,
+    /// Greedy episodes per test task for the report's returns.
+    #[arg(long, default_value_t = 16, value_parser = super::positive)]
     pub episodes: usize,
+    /// Also write golden vectors (decisions of sf-infer on fixed inputs) to this file.
+    #[arg(long)]
     pub golden: Option<PathBuf>,
+    /// Observations in the golden vectors.
+    #[arg(long, default_value_t = 32, value_parser = super::positive)]
     pub golden_obs: usize,
 }
 
@@ -31,14 +57,23 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))
 }
 
-pub fn export(checkpoint: &Path, out: &Path, a: &ExportArgs) -> anyhow::Result<ExitCode> {
-    anyhow::ensure!(a.calib > 0, "--calib must be at least 1");
+pub fn export(a: &ExportCli) -> anyhow::Result<ExitCode> {
+    // clap has checked every number; the checkpoint is read and every result computed before
+    // any file is written, so a failure leaves nothing behind.
+    let out = &a.out;
+    let checkpoint = super::resolve_input(&a.run, "--run")?;
     let opts = ExportOptions {
         calib: a.calib,
         seed: a.seed,
         ptq: PtqOptions { w_frac_bits: a.w_frac_bits, ..PtqOptions::default() },
     };
-    let e = export_checkpoint(checkpoint, &opts)?;
+    let e = export_checkpoint(&checkpoint, &opts)?;
+    let golden = match &a.golden {
+        Some(path) => Some((path, golden_vectors(&e, a.golden_obs, a.seed)?)),
+        None => None,
+    };
+    let report =
+        if a.report || a.json { Some(export_report(&e, a.held_out, a.episodes, a.seed)?) } else { None };
     write_atomic(out, &e.quantized.blob)?;
     let s = &e.quantized.scheme;
     if !a.json {
@@ -52,17 +87,15 @@ pub fn export(checkpoint: &Path, out: &Path, a: &ExportArgs) -> anyhow::Result<E
             s.calib_states
         );
     }
-    if let Some(path) = &a.golden {
-        let g = golden_vectors(&e, a.golden_obs, a.seed)?;
-        write_atomic(path, serde_json::to_string_pretty(&g)?.as_bytes())?;
+    if let Some((path, g)) = &golden {
+        write_atomic(path, serde_json::to_string_pretty(g)?.as_bytes())?;
         if !a.json {
             println!("wrote {} ({} decisions)", path.display(), g.decisions.len());
         }
     }
-    if !(a.report || a.json) {
+    let Some(r) = report else {
         return Ok(ExitCode::SUCCESS);
-    }
-    let r = export_report(&e, a.held_out, a.episodes, a.seed)?;
+    };
     if a.json {
         let mut v = serde_json::to_value(&r)?;
         v["scheme"] = serde_json::to_value(s)?;

@@ -8,35 +8,71 @@ use anyhow::Context;
 use sf_train::hil::{build_firmware, run, Board, HilOptions, HilReport};
 use sf_train::quant::golden::Golden;
 
-pub struct HilArgs {
+/// `sf-train hil`.
+#[derive(clap::Args)]
+pub struct HilCli {
+    /// The emulated board.
+    #[arg(long, value_enum, default_value = "mps2-an386")]
     pub board: Board,
+    /// The blob to embed (and to check against on the host); a relative path not in the current
+    /// directory is looked up in the workspace.
+    #[arg(long, default_value = "models/reacher.sfb")]
     pub blob: PathBuf,
+    /// A firmware ELF built with that blob; by default it is built now.
+    #[arg(long)]
     pub elf: Option<PathBuf>,
+    /// Golden vectors to replay on the device (folded and unfolded).
+    #[arg(long)]
     pub golden: Option<PathBuf>,
+    /// Episodes per task.
+    #[arg(long, default_value_t = 1, value_parser = super::positive)]
     pub episodes: usize,
+    /// Steps per episode, 1..=100 (one episode).
+    #[arg(long, default_value_t = 100)]
     pub steps: usize,
+    /// Seed of the episode starts.
+    #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// A task w (12 comma-separated values); repeat for several. Default: the 8 test tasks.
+    #[arg(long = "w")]
     pub ws: Vec<String>,
+    /// Timeout per answer (ms).
+    #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..))]
     pub timeout_ms: u64,
+    /// JSON output.
+    #[arg(long)]
     pub json: bool,
 }
 
-pub fn hil(a: &HilArgs) -> anyhow::Result<ExitCode> {
-    anyhow::ensure!(a.episodes > 0, "--episodes must be at least 1");
-    // Arguments first: a bad --w fails before anything is built or started.
+pub fn hil(a: &HilCli) -> anyhow::Result<ExitCode> {
+    // Arguments first: a bad --w or --steps fails before anything is built or started.
+    let cfg = sf_train::reacher::config::ReacherConfig::default();
+    let n = cfg.episode_steps;
+    anyhow::ensure!(
+        (1..=n).contains(&a.steps),
+        "--steps {}: an episode has {n} control steps; give 1..={n}",
+        a.steps
+    );
     let tasks = if a.ws.is_empty() {
         sf_train::quant::test_tasks()
     } else {
         a.ws.iter().map(|s| super::deep::parse_w(s)).collect::<anyhow::Result<_>>()?
     };
-    let blob = std::fs::read(&a.blob).with_context(|| format!("reading the blob {}", a.blob.display()))?;
+    let blob_path = super::resolve_input(&a.blob, "--blob")?;
+    let blob =
+        std::fs::read(&blob_path).with_context(|| format!("reading the blob {}", blob_path.display()))?;
+    sf_train::setup::require(a.board, a.elf.is_none())?;
     let elf = match &a.elf {
         Some(e) => e.clone(),
         None => {
             if !a.json {
-                eprintln!("building firmware-example for {} with {} ...", a.board.name(), a.blob.display());
+                eprintln!(
+                    "building firmware-example for {} with {} ...",
+                    a.board.name(),
+                    blob_path.display()
+                );
             }
-            build_firmware(a.board, &a.blob, &[], None)?
+            build_firmware(a.board, &blob_path, &[], None)?
         }
     };
     let golden: Option<Golden> = match &a.golden {
@@ -48,8 +84,7 @@ pub fn hil(a: &HilArgs) -> anyhow::Result<ExitCode> {
         ),
         None => None,
     };
-    let cfg = sf_train::reacher::config::ReacherConfig::default();
-    let steps = a.steps.min(cfg.episode_steps);
+    let steps = a.steps;
     let report = run(&HilOptions {
         board: a.board,
         elf,
@@ -68,11 +103,7 @@ pub fn hil(a: &HilArgs) -> anyhow::Result<ExitCode> {
     } else {
         print_report(&report);
     }
-    Ok(if report.bit_exact && report.timeouts == 0 && report.errors == 0 {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
-    })
+    Ok(super::exit_for(report.bit_exact && report.timeouts == 0 && report.errors == 0))
 }
 
 pub fn print_report(r: &HilReport) {

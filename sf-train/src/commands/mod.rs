@@ -3,19 +3,82 @@
 pub mod deep;
 pub mod export;
 pub mod hil;
+pub mod progress;
 pub mod reacher;
 pub mod tabular;
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+
+use anyhow::Context;
+
+/// The exit status of a command that ran but whose reported check failed (a GPI bound, a
+/// device decision that differs from the host's); distinct from errors (1) and usage (2).
+pub const CHECK_FAILED: u8 = 3;
+
+/// `0` when `ok`, else [`CHECK_FAILED`].
+pub fn exit_for(ok: bool) -> ExitCode {
+    if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(CHECK_FAILED)
+    }
+}
+
+/// A clap value parser for counts that must be at least 1.
+pub fn positive(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(format!("{e}")),
+    }
+}
+
+/// An input file or directory given as `flag`: as given if it exists, else (a relative path)
+/// the same path in the workspace this binary was built from, so that the defaults
+/// (`configs/reacher.toml`, `models/reacher.sfb`) work from any directory. A relative path in
+/// neither place fails naming both places it looked.
+pub fn resolve_input(path: &Path, flag: &str) -> anyhow::Result<PathBuf> {
+    if path.exists() {
+        return Ok(path.to_path_buf());
+    }
+    if path.is_relative() {
+        let root = sf_train::hil::repo_root();
+        let in_root = root.join(path);
+        if in_root.exists() {
+            return Ok(in_root);
+        }
+        let cwd = std::env::current_dir().map(|d| d.display().to_string()).unwrap_or_else(|_| ".".into());
+        anyhow::bail!(
+            "{flag} {}: not found in the current directory ({cwd}) nor in the workspace ({})",
+            path.display(),
+            std::fs::canonicalize(&root).unwrap_or(root).display()
+        );
+    }
+    // An absolute path is the user's own: its reader names it with the OS error.
+    Ok(path.to_path_buf())
+}
 
 /// `sf-train demo`: seed examples → export both shipped models → HIL on the M4F → summary,
 /// plots and an arm picture in `out`.
-pub fn demo(out: &std::path::Path, board: sf_train::hil::Board, episodes: usize) -> anyhow::Result<ExitCode> {
+pub fn demo(
+    out: &Path,
+    board: sf_train::hil::Board,
+    episodes: usize,
+    no_install: bool,
+) -> anyhow::Result<ExitCode> {
     use sf_train::hil::{build_firmware, repo_root, run, HilOptions};
     use sf_train::quant::{export_checkpoint, export_report, golden_vectors, test_tasks, ExportOptions};
     let started = std::time::Instant::now();
     let root = repo_root();
-    std::fs::create_dir_all(out)?;
+    // Step 3 builds the firmware and runs QEMU: check (or install) what it needs first, so a
+    // fresh machine learns it in the first second, not after steps 1–2.
+    if no_install {
+        sf_train::setup::require(board, true)?;
+    } else {
+        sf_train::setup::install_missing(board, true)?;
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating --out {}", out.display()))?;
     let mut summary: Vec<(String, String, bool)> = Vec::new();
 
     println!("[1/4] the seed's examples");
@@ -116,6 +179,7 @@ pub fn demo(out: &std::path::Path, board: sf_train::hil::Board, episodes: usize)
     ));
 
     println!("[4/4] plots");
+    use sf_train::plot::Bars;
     let cats: Vec<String> =
         sf_train::reacher::config::TEST_TARGETS.iter().map(|k| format!("target {k}")).collect();
     let returns_png = out.join("reacher-returns.png");
@@ -125,26 +189,51 @@ pub fn demo(out: &std::path::Path, board: sf_train::hil::Board, episodes: usize)
         "return (100 steps)",
         &cats,
         &[
-            ("f32 (host)", q.returns.iter().map(|r| r.f32).collect()),
-            ("int8 sf-infer (host)", q.returns.iter().map(|r| r.int8).collect()),
-            (&format!("int8 firmware ({})", board.name()), h.tasks.iter().map(|t| t.r#return).collect()),
+            Bars { label: "f32 (host)", values: q.returns.iter().map(|r| r.f32).collect(), errors: None },
+            Bars {
+                label: "int8 sf-infer (host)",
+                values: q.returns.iter().map(|r| r.int8).collect(),
+                errors: None,
+            },
+            Bars {
+                label: &format!("int8 firmware ({})", board.name()),
+                values: h.tasks.iter().map(|t| t.r#return).collect(),
+                errors: None,
+            },
         ],
     )?;
     let arm_png = out.join("hil-arm-target8.png");
-    if let Some(traj) = h.trajectories.get(4) {
+    // Test task 4 is target 8, (0.1, 0.1). The title states how close the firmware's episode
+    // ends, which the picture shows with the target ringed, rather than claiming it arrives.
+    if let (Some(traj), Some(&k)) = (h.trajectories.get(4), sf_train::reacher::config::TEST_TARGETS.get(4)) {
+        let miss = sf_train::reacher::render::final_distance(traj, k);
         sf_train::reacher::render::render_png(
             traj,
             &arm_png,
-            &format!("Firmware on {} drives the arm to target 8 (0.1, 0.1)", board.name()),
+            &format!(
+                "Firmware on {}, task w = e{k}: the tip ends {:.1} cm from target {k}",
+                board.name(),
+                100.0 * miss
+            ),
+            Some(k),
         )?;
     }
     println!("  {} and {}", returns_png.display(), arm_png.display());
 
     println!("\nsummary ({:.0} s)", started.elapsed().as_secs_f64());
     for (what, value, ok) in &summary {
-        println!("  {:<38} {:>22}  {}", what, value, if *ok { "ok" } else { "NOT MET" });
+        let goal_only = what.starts_with("GPI action agreement");
+        let verdict = match (*ok, goal_only) {
+            (true, _) => "ok",
+            (false, true) => "goal not met (reported, not an error)",
+            (false, false) => "NOT MET",
+        };
+        println!("  {:<38} {:>22}  {}", what, value, verdict);
     }
     // The agreement goal is reported, not required: see the README (quantization).
     let required_ok = summary.iter().filter(|s| !s.0.starts_with("GPI action agreement")).all(|s| s.2);
-    Ok(if required_ok { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+    if !required_ok {
+        eprintln!("a required line of the summary is NOT MET");
+    }
+    Ok(exit_for(required_ok))
 }

@@ -14,7 +14,8 @@ use sf_train::reacher::rollout::{record, ScriptedPolicy};
 pub enum ReacherCmd {
     /// Train SF-DQN on the four training targets in sequence.
     Train {
-        /// TOML hyper-parameters.
+        /// TOML hyper-parameters (a relative path not in the current directory is looked up in
+        /// the workspace).
         #[arg(long, default_value = "configs/reacher.toml")]
         config: PathBuf,
         /// Run directory for checkpoints and curves.
@@ -26,20 +27,20 @@ pub enum ReacherCmd {
         /// Override the config's seed.
         #[arg(long)]
         seed: Option<u64>,
-        /// No progress bar.
+        /// No progress output.
         #[arg(long)]
         quiet: bool,
     },
     /// Zero-shot GPI returns on tasks (default: the 8 test targets), against each source and random.
     Eval {
-        /// A checkpoint or run directory.
-        #[arg(long)]
-        checkpoint: PathBuf,
+        /// A run directory (its newest checkpoint) or one checkpoint directory.
+        #[arg(long = "run", visible_alias = "checkpoint", value_name = "DIR")]
+        run: PathBuf,
         /// A task as 12 comma-separated weights; repeat for several.
         #[arg(long = "w")]
         w: Vec<String>,
         /// Episodes per task.
-        #[arg(long, default_value_t = 20)]
+        #[arg(long, default_value_t = 20, value_parser = super::positive)]
         episodes: usize,
         /// Seed of the episode starts.
         #[arg(long, default_value_t = 0)]
@@ -52,7 +53,7 @@ pub enum ReacherCmd {
         #[arg(long)]
         learn_w: bool,
         /// Interaction budget for `--learn-w`.
-        #[arg(long, default_value_t = 200)]
+        #[arg(long, default_value_t = 200, value_parser = super::positive)]
         learn_steps: usize,
     },
     /// Collect the transfer experiment (bench/reacher_transfer.sh) into results/ and plots; every
@@ -65,10 +66,11 @@ pub enum ReacherCmd {
         #[arg(long, default_value = "0,1,2")]
         seeds: String,
         /// Evaluation episodes per task.
-        #[arg(long, default_value_t = 30)]
+        #[arg(long, default_value_t = 30, value_parser = super::positive)]
         episodes: usize,
-        /// Output directory for reacher-transfer.json and the plots.
-        #[arg(long, default_value = "results")]
+        /// Output directory for reacher-transfer.json and the plots (required: nothing is
+        /// written into results/ unless named).
+        #[arg(long)]
         out: PathBuf,
         /// Evaluation ε for every policy, DQN included, in place of each run's `epsilon_test`
         /// (0: greedy).
@@ -79,7 +81,7 @@ pub enum ReacherCmd {
     /// directory that `eval`, `results` and `export` read; it cannot be resumed.
     Average {
         /// The run directory whose checkpoints are averaged.
-        #[arg(long)]
+        #[arg(long, value_name = "DIR")]
         run: PathBuf,
         /// The new run directory.
         #[arg(long)]
@@ -89,27 +91,27 @@ pub enum ReacherCmd {
     /// on its replay buffer, into a new run directory (no environment steps).
     Settle {
         /// The finished run directory (its newest checkpoint and replay buffer are read).
-        #[arg(long)]
+        #[arg(long, value_name = "DIR")]
         run: PathBuf,
         /// The new run directory.
         #[arg(long)]
         out: PathBuf,
         /// Settling updates.
-        #[arg(long, default_value_t = 100_000)]
+        #[arg(long, default_value_t = 100_000, value_parser = super::positive)]
         updates: usize,
         /// Bootstrap policies: frozen (policy evaluation) or moving (training's targets; the
         /// ablation).
         #[arg(long, value_enum, default_value_t = Settle::Frozen)]
         targets: Settle,
-        /// No progress bar.
+        /// No progress output.
         #[arg(long)]
         quiet: bool,
     },
     /// The DQN baseline on one target, same budget and width: the normalization's 1.
     Dqn {
-        /// Target index 0..=11.
-        #[arg(long)]
-        task: usize,
+        /// Target index 0..=11 (the same index as `rollout --target`).
+        #[arg(long = "target", visible_alias = "task", value_name = "K")]
+        target: usize,
         /// TOML hyper-parameters (steps_per_task is the budget).
         #[arg(long, default_value = "configs/reacher.toml")]
         config: PathBuf,
@@ -119,16 +121,18 @@ pub enum ReacherCmd {
         /// Override the config's seed.
         #[arg(long)]
         seed: Option<u64>,
-        /// No progress bar.
+        /// No progress output.
         #[arg(long)]
         quiet: bool,
     },
+    /// Quantize an SF-DQN checkpoint to an int8 sf-infer blob (post-training quantization).
+    Export(super::export::ExportCli),
     /// Run one episode and print its constants and every step.
     Rollout {
         /// Episode seed (initial state, and the random policy's actions).
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Control steps.
+        /// Control steps, 1..=100 (one episode).
         #[arg(long, default_value_t = 100)]
         steps: usize,
         /// How to act.
@@ -146,7 +150,7 @@ pub enum ReacherCmd {
         /// Episode seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Control steps.
+        /// Control steps, 1..=100 (one episode).
         #[arg(long, default_value_t = 100)]
         steps: usize,
         /// How to act.
@@ -155,7 +159,7 @@ pub enum ReacherCmd {
         /// Target index for `--policy reach`.
         #[arg(long, default_value_t = 8)]
         target: usize,
-        /// The PNG to write.
+        /// The PNG to write (its name must end in .png).
         #[arg(long, default_value = "out/reacher.png")]
         out: PathBuf,
     },
@@ -167,9 +171,10 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
         ReacherCmd::Train { config, out, resume, seed, quiet } => {
             return super::deep::train(&config, &out, resume, seed, quiet)
         }
-        ReacherCmd::Eval { checkpoint, w, episodes, seed, json, learn_w, learn_steps } => {
-            return super::deep::eval(&checkpoint, &w, episodes, seed, json, learn_w.then_some(learn_steps))
+        ReacherCmd::Eval { run, w, episodes, seed, json, learn_w, learn_steps } => {
+            return super::deep::eval(&run, &w, episodes, seed, json, learn_w.then_some(learn_steps))
         }
+        ReacherCmd::Export(a) => return super::export::export(&a),
         ReacherCmd::Results { runs, seeds, episodes, out, epsilon } => {
             return super::deep::results(&runs, &seeds, episodes, epsilon, &out)
         }
@@ -181,10 +186,11 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
         ReacherCmd::Settle { run, out, updates, targets, quiet } => {
             return super::deep::settle(&run, &out, updates, targets, quiet)
         }
-        ReacherCmd::Dqn { task, config, out, seed, quiet } => {
-            return super::deep::dqn(task, &config, &out, seed, quiet)
+        ReacherCmd::Dqn { target, config, out, seed, quiet } => {
+            return super::deep::dqn(target, &config, &out, seed, quiet)
         }
         ReacherCmd::Rollout { seed, steps, policy, target, json } => {
+            check_steps(steps, &cfg)?;
             let r = record(&cfg, seed, steps, policy, target).map_err(anyhow::Error::msg)?;
             if json {
                 println!("{}", serde_json::to_string(&r)?);
@@ -202,17 +208,37 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
             }
         }
         ReacherCmd::Render { seed, steps, policy, target, out } => {
+            check_steps(steps, &cfg)?;
+            anyhow::ensure!(
+                out.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")),
+                "--out {}: the picture is a PNG; give a file name ending in .png",
+                out.display()
+            );
             let r = record(&cfg, seed, steps, policy, target).map_err(anyhow::Error::msg)?;
             if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             }
             let title = match policy {
-                ScriptedPolicy::Reach => format!("reacher: IK servo to target {target}, seed {seed}"),
+                ScriptedPolicy::Reach => format!(
+                    "reacher: IK servo to target {target}, seed {seed}; tip ends {:.1} cm from it",
+                    100.0 * sf_train::reacher::render::final_distance(&r, target)
+                ),
                 other => format!("reacher: {other:?} policy, seed {seed}"),
             };
-            render_png(&r, &out, &title)?;
+            let commanded = (policy == ScriptedPolicy::Reach).then_some(target);
+            render_png(&r, &out, &title, commanded)?;
             println!("wrote {}", out.display());
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `--steps` of a rollout or render: one episode at most, and at least one step.
+fn check_steps(steps: usize, cfg: &ReacherConfig) -> anyhow::Result<()> {
+    let n = cfg.episode_steps;
+    anyhow::ensure!(
+        (1..=n).contains(&steps),
+        "--steps {steps}: an episode has {n} control steps; give 1..={n}"
+    );
+    Ok(())
 }

@@ -5,11 +5,13 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
 use sf_train::plot::{line_chart, Series};
 use sf_train::tabular::fourroom::{compare_seeds, FourRoomConfig};
 use sf_train::tabular::mdp::Mdp;
-use sf_train::tabular::report::{learn_report, Algo};
+use sf_train::tabular::report::{learn_report_with_progress, Algo};
+
+use super::exit_for;
+use super::progress::Progress;
 use sf_train::tabular::transfer::{gpi_exact, TransferReport};
 
 #[derive(Subcommand)]
@@ -30,7 +32,7 @@ pub enum Tabular {
         #[arg(long, value_enum)]
         algo: Algo,
         /// Samples per training policy (per task for sfql).
-        #[arg(long, default_value_t = 100_000)]
+        #[arg(long, default_value_t = 100_000, value_parser = super::positive)]
         steps: usize,
         /// Random seed.
         #[arg(long, default_value_t = 0)]
@@ -64,7 +66,18 @@ pub struct MdpArg {
 
 impl MdpArg {
     fn load(&self) -> anyhow::Result<Mdp> {
-        Ok(Mdp::from_file(&self.mdp)?)
+        Ok(Mdp::from_file(&super::resolve_input(&self.mdp, "--mdp")?)?)
+    }
+
+    /// The MDP, which must have a test task to transfer to (`gpi`, `learn`).
+    fn load_with_test_tasks(&self) -> anyhow::Result<Mdp> {
+        let mdp = self.load()?;
+        anyhow::ensure!(
+            !mdp.test_tasks.is_empty(),
+            "{}: test_tasks is empty or absent; GPI transfers to the test tasks, so give at least one",
+            self.mdp.display()
+        );
+        Ok(mdp)
     }
 }
 
@@ -73,16 +86,16 @@ pub enum Demo {
     /// SFQL against Q-learning from scratch over a sequence of four-room tasks.
     Fourroom {
         /// Tasks in the sequence.
-        #[arg(long, default_value_t = 20)]
+        #[arg(long, default_value_t = 20, value_parser = super::positive)]
         tasks: usize,
         /// Steps per task for each method.
-        #[arg(long, default_value_t = 20_000)]
+        #[arg(long, default_value_t = 20_000, value_parser = super::positive)]
         steps: usize,
         /// First seed of the tasks and learners.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Number of seeds to average over.
-        #[arg(long, default_value_t = 5)]
+        /// Number of seeds to average over (2 or more for a spread).
+        #[arg(long, default_value_t = 5, value_parser = super::positive)]
         seeds: usize,
         /// Output directory for the plot and the JSON results.
         #[arg(long, default_value = "out")]
@@ -93,28 +106,42 @@ pub enum Demo {
 pub fn run(cmd: Tabular) -> anyhow::Result<ExitCode> {
     match cmd {
         Tabular::Gpi { mdp, json } => {
-            let out = gpi_exact(&mdp.load()?)?;
+            let out = gpi_exact(&mdp.load_with_test_tasks()?)?;
             if json {
                 println!("{}", serde_json::to_string(&out)?);
             } else {
                 for (j, p) in out.train_policies.iter().enumerate() {
-                    println!("train policy {j}: {p:?}");
+                    let p: Vec<String> = p.iter().map(usize::to_string).collect();
+                    println!("training policy {j} (action per state): {}", p.join(" "));
                 }
+                print_values(&out.test_tasks);
                 print_transfer_table(&out.test_tasks);
             }
             Ok(exit_for(out.test_tasks.iter().all(|t| t.bound_holds)))
         }
         Tabular::Learn { mdp, algo, steps, seed, json } => {
-            let mdp = mdp.load()?;
-            let spinner = (!json).then(|| spinner(format!("learning SFs with {algo:?}, {steps} steps")));
-            let report = learn_report(&mdp, algo, steps, seed)?;
-            if let Some(s) = spinner {
-                s.finish_and_clear();
+            let mdp = mdp.load_with_test_tasks()?;
+            let name = algo.name();
+            let mut progress: Option<Progress> = None;
+            let report = learn_report_with_progress(&mdp, algo, steps, seed, |done, total| {
+                let p = progress.get_or_insert_with(|| Progress::new(total, 1, "stage", json));
+                p.update(done, || {
+                    if done == 1 {
+                        "exact SFs computed".to_string()
+                    } else if algo == Algo::Sfql {
+                        format!("{name}: all training tasks learned, {steps} steps each")
+                    } else {
+                        format!("{name}: policy {} learned from {steps} samples", done - 2)
+                    }
+                });
+            })?;
+            if let Some(p) = &progress {
+                p.finish();
             }
             if json {
                 println!("{}", serde_json::to_string(&report)?);
             } else {
-                println!("{algo:?}, {steps} steps, seed {seed}");
+                println!("SFs learned by {name}, {steps} steps, seed {seed}");
                 for (j, e) in report.psi_error.iter().enumerate() {
                     println!("  policy {j}: max |ψ̂ − ψ| = {e:.4e}");
                 }
@@ -163,15 +190,14 @@ fn fourroom(
     seeds: usize,
     out: &std::path::Path,
 ) -> anyhow::Result<ExitCode> {
-    anyhow::ensure!(tasks > 0 && steps > 0 && seeds > 0, "--tasks, --steps and --seeds must be positive");
+    anyhow::ensure!(tasks > 0 && steps > 0 && seeds > 0, "--tasks, --steps and --seeds must be at least 1");
     let cfg = FourRoomConfig { tasks, steps_per_task: steps, seed, ..FourRoomConfig::default() };
-    let bar = ProgressBar::new(seeds as u64).with_style(
-        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:20} seed {pos}/{len}: {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    bar.set_message(format!("SFQL and Q-learning, {tasks} tasks × {steps} steps"));
-    let summary = compare_seeds(&cfg, seeds, |k| bar.set_position(k as u64));
-    bar.finish_and_clear();
+    let mut bar = Progress::new(seeds, 1, "seed", false);
+    let summary = compare_seeds(&cfg, seeds, |k| {
+        bar.update(k, || format!("SFQL and Q-learning, {tasks} tasks × {steps} steps"));
+    });
+    bar.update(seeds, || "done".into());
+    bar.finish();
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let png = out.join("fourroom-sfql-vs-ql.png");
     let mean_curve =
@@ -185,7 +211,10 @@ fn fourroom(
         };
     line_chart(
         &png,
-        &format!("Four rooms: reward per task, mean of {seeds} seeds"),
+        &format!(
+            "Four rooms: reward collected in each task, mean of {seeds} seed{}",
+            if seeds == 1 { "" } else { "s" }
+        ),
         "task",
         &format!("reward collected in {steps} steps"),
         &[
@@ -198,32 +227,55 @@ fn fourroom(
     for r in &summary.runs {
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         println!(
-            "seed {:>3}: mean reward per task SFQL {:>8.2}, Q-learning {:>8.2}, ratio {:.2}",
+            "seed {:>3}: mean reward per task SFQL {:>8.2}, Q-learning {:>8.2}, SFQL − Q-learning {:+.2}",
             r.seed,
             mean(&r.sfql),
             mean(&r.q_learning),
-            r.ratio
+            r.advantage
         );
     }
-    println!(
-        "ratio SFQL / Q-learning over {seeds} seeds: {:.2} ± {:.2}",
-        summary.ratio_mean, summary.ratio_std
-    );
+    match summary.advantage_std {
+        Some(sd) => println!(
+            "SFQL − Q-learning, mean reward per task over {seeds} seeds: {:+.2} ± {sd:.2} (mean ± sd; > 0: SFQL collects more)",
+            summary.advantage_mean
+        ),
+        None => println!(
+            "SFQL − Q-learning, mean reward per task: {:+.2} (one seed, so no spread; > 0: SFQL collects more)",
+            summary.advantage_mean
+        ),
+    }
     println!("wrote {} and {}", png.display(), json_path.display());
     Ok(ExitCode::SUCCESS)
 }
 
-fn spinner(msg: String) -> ProgressBar {
-    let s = ProgressBar::new_spinner().with_message(msg);
-    s.enable_steady_tick(std::time::Duration::from_millis(120));
-    s
-}
+/// Pairs shown per test task in `gpi`'s text output; `--json` holds every one.
+const VALUE_ROWS: usize = 16;
 
-fn exit_for(ok: bool) -> ExitCode {
-    if ok {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(2)
+/// `Q*`, `max_j Q^{π_j}` and `Q^{GPI}` per (state, action), the values the gaps are taken over.
+fn print_values(tasks: &[TransferReport]) {
+    for t in tasks {
+        let w: Vec<String> = t.w.iter().map(|x| format!("{x}")).collect();
+        println!("test task {} (w = [{}]):", t.index, w.join(", "));
+        println!(
+            "  {:>5} {:>6} {:>12} {:>14} {:>12} {:>4}",
+            "state", "action", "q_star", "q_best_source", "q_gpi", "GPI"
+        );
+        let pairs: Vec<(usize, usize)> =
+            (0..t.q_star.len()).flat_map(|s| (0..t.q_star[s].len()).map(move |a| (s, a))).collect();
+        for &(s, a) in pairs.iter().take(VALUE_ROWS) {
+            println!(
+                "  {:>5} {:>6} {:>12.4} {:>14.4} {:>12.4} {:>4}",
+                s,
+                a,
+                t.q_star[s][a],
+                t.q_best_source[s][a],
+                t.q_gpi[s][a],
+                if t.gpi_policy.get(s) == Some(&a) { "*" } else { "" }
+            );
+        }
+        if pairs.len() > VALUE_ROWS {
+            println!("  … {} more pairs (--json prints all)", pairs.len() - VALUE_ROWS);
+        }
     }
 }
 

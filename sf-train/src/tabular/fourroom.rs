@@ -193,8 +193,9 @@ pub struct FourRoomReport {
     pub sfql: Vec<f64>,
     /// Q-learning from scratch: reward collected during each task's steps.
     pub q_learning: Vec<f64>,
-    /// Mean SFQL return over the sequence divided by the mean Q-learning return.
-    pub ratio: f64,
+    /// Mean reward per task of SFQL minus that of Q-learning: positive when SFQL collects
+    /// more, whatever the sign of the rewards (a ratio of means inverts for negative rewards).
+    pub advantage: f64,
 }
 
 /// The task sequence: `w = [u_a, u_b, u_c, 1]`, `u ~ U[−1, 1]³`.
@@ -224,8 +225,9 @@ pub fn compare(cfg: &FourRoomConfig, mut progress: impl FnMut(&str, usize)) -> F
     progress("done", 2);
     let sfql: Vec<f64> = sf_runs.iter().map(|r| r.total_reward).collect();
     let q_learning: Vec<f64> = ql_runs.iter().map(|r| r.total_reward).collect();
-    let ratio = sfql.iter().sum::<f64>() / q_learning.iter().sum::<f64>();
-    FourRoomReport { seed: cfg.seed, tasks, sfql, q_learning, ratio }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let advantage = mean(&sfql) - mean(&q_learning);
+    FourRoomReport { seed: cfg.seed, tasks, sfql, q_learning, advantage }
 }
 
 /// The comparison repeated over seeds `seed, seed+1, …`.
@@ -233,10 +235,10 @@ pub fn compare(cfg: &FourRoomConfig, mut progress: impl FnMut(&str, usize)) -> F
 pub struct FourRoomSummary {
     /// One report per seed.
     pub runs: Vec<FourRoomReport>,
-    /// Mean over seeds of the SFQL / Q-learning ratio.
-    pub ratio_mean: f64,
-    /// Sample standard deviation of the ratio over seeds.
-    pub ratio_std: f64,
+    /// Mean over seeds of the per-seed [`FourRoomReport::advantage`].
+    pub advantage_mean: f64,
+    /// Its sample standard deviation over seeds; `None` for a single seed.
+    pub advantage_std: Option<f64>,
 }
 
 /// Runs [`compare`] for `seeds` consecutive seeds starting at `cfg.seed`.
@@ -248,7 +250,7 @@ pub fn compare_seeds(cfg: &FourRoomConfig, seeds: usize, mut progress: impl FnMu
         })
         .collect();
     let n = runs.len() as f64;
-    let ratio_mean = runs.iter().map(|r| r.ratio).sum::<f64>() / n;
-    let var = runs.iter().map(|r| (r.ratio - ratio_mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
-    FourRoomSummary { runs, ratio_mean, ratio_std: var.sqrt() }
+    let advantage_mean = runs.iter().map(|r| r.advantage).sum::<f64>() / n.max(1.0);
+    let var = runs.iter().map(|r| (r.advantage - advantage_mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    FourRoomSummary { runs, advantage_mean, advantage_std: (n >= 2.0).then(|| var.sqrt()) }
 }

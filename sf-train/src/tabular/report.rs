@@ -24,6 +24,17 @@ pub enum Algo {
     Mc,
 }
 
+impl Algo {
+    /// The name on the command line and in JSON: `td`, `sfql`, `mc`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Td => "td",
+            Algo::Sfql => "sfql",
+            Algo::Mc => "mc",
+        }
+    }
+}
+
 /// What `tabular learn` reports.
 #[derive(Debug, Clone, Serialize)]
 pub struct LearnReport {
@@ -48,16 +59,43 @@ pub const SFQL_MAX_EPISODE_STEPS: usize = 100;
 
 /// Learns the SFs with `algo` and transfers with them.
 pub fn learn_report(mdp: &Mdp, algo: Algo, steps: usize, seed: u64) -> Result<LearnReport, NotConverged> {
+    learn_report_with_progress(mdp, algo, steps, seed, |_, _| {})
+}
+
+/// [`learn_report`], calling `progress(done, total)` as the stages finish: the exact SFs, then
+/// each training policy's learned SFs (SFQL learns them all in one pass, one stage).
+pub fn learn_report_with_progress(
+    mdp: &Mdp,
+    algo: Algo,
+    steps: usize,
+    seed: u64,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<LearnReport, NotConverged> {
     let sources = train_sources(mdp)?;
     let exact: Vec<Vec<f64>> =
         sources.iter().map(|s| evaluate_sf(mdp, &s.policy)).collect::<Result<_, _>>()?;
+    let total = 1 + if algo == Algo::Sfql { 1 } else { sources.len() };
+    progress(1, total);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut learn_each = |f: &dyn Fn(&[usize], &mut ChaCha8Rng) -> SfTable| -> Vec<SfTable> {
+        sources
+            .iter()
+            .enumerate()
+            .map(|(j, s)| {
+                let t = f(&s.policy, &mut rng);
+                progress(2 + j, total);
+                t
+            })
+            .collect()
+    };
     let learned: Vec<SfTable> = match algo {
-        Algo::Td => sources.iter().map(|s| sf_td(mdp, &s.policy, steps, &mut rng)).collect(),
-        Algo::Mc => sources.iter().map(|s| sf_mc(mdp, &s.policy, steps, &mut rng)).collect(),
+        Algo::Td => learn_each(&|p, rng| sf_td(mdp, p, steps, rng)),
+        Algo::Mc => learn_each(&|p, rng| sf_mc(mdp, p, steps, rng)),
         Algo::Sfql => {
             let mut env = MdpEnv::new(mdp);
-            sfql(&mut env, &mdp.train_tasks, steps, SFQL_EPSILON, SFQL_MAX_EPISODE_STEPS, &mut rng).0
+            let t = sfql(&mut env, &mdp.train_tasks, steps, SFQL_EPSILON, SFQL_MAX_EPISODE_STEPS, &mut rng).0;
+            progress(2, total);
+            t
         }
     };
     let psi_error: Vec<f64> = learned

@@ -1,0 +1,251 @@
+//! The command line holds no traps: each bad input gets one clear error naming the flag, value
+//! or field, raised before anything is written; nothing lands in `models/` unless named; zero
+//! and empty inputs are refused alike; the text output says what the JSON says.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn run_in(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sf-train")).args(args).current_dir(dir).output().expect("sf-train runs")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("sf-traps-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn repo(p: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p).display().to_string()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn file_errors_print_their_cause_once() {
+    let dir = tmp("once");
+    std::fs::write(dir.join("empty.json"), "").unwrap();
+    std::fs::write(dir.join("typo.json"), r#"{"gama": 0.9}"#).unwrap();
+    std::fs::write(dir.join("garbage.json"), "xyz").unwrap();
+    let missing = dir.join("missing.json").display().to_string();
+    let cases: [(&str, &str); 5] = [
+        (&missing, "No such file or directory"),
+        ("empty.json", "EOF while parsing"),
+        ("typo.json", "unknown field `gama`"),
+        ("garbage.json", "expected value at line 1 column 1"),
+        (".", "Is a directory"),
+    ];
+    for (file, cause) in cases {
+        let o = run_in(&dir, &["tabular", "gpi", "--mdp", file]);
+        assert_eq!(o.status.code(), Some(1), "{file}");
+        let e = stderr(&o);
+        assert_eq!(e.matches(cause).count(), 1, "{file}: the cause once in {e:?}");
+        assert_eq!(e.lines().count(), 1, "{file}: one line, {e:?}");
+    }
+    // A relative path found neither here nor in the workspace says where it looked.
+    let e = stderr(&run_in(&dir, &["tabular", "gpi", "--mdp", "nope.json"]));
+    assert!(
+        e.contains("--mdp nope.json: not found in the current directory")
+            && e.contains("nor in the workspace"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn export_writes_only_where_told_and_checks_everything_first() {
+    let dir = tmp("export");
+    let shipped = std::fs::read(repo("models/reacher.sfb")).unwrap();
+    let ckpt = repo("models/reacher-ckpt");
+    // No --out: a usage error, and models/ untouched.
+    let o = run_in(&dir, &["reacher", "export", "--run", &ckpt, "--calib", "64"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--out"), "{}", stderr(&o));
+    let o = run_in(&dir, &["export", "--checkpoint", &ckpt, "--calib", "64"]);
+    assert_eq!(o.status.code(), Some(2), "the old spelling is an alias with the same rule");
+    assert_eq!(std::fs::read(repo("models/reacher.sfb")).unwrap(), shipped);
+    // Bad values name the flag, the value and what is allowed, and nothing is written.
+    for (args, want) in [
+        (vec!["--held-out", "0", "--report"], "invalid value '0' for '--held-out"),
+        (vec!["--episodes", "0", "--report"], "invalid value '0' for '--episodes"),
+        (vec!["--w-frac-bits", "20"], "20 is not in 0..=15"),
+        (vec!["--calib", "0"], "invalid value '0' for '--calib"),
+    ] {
+        let mut a = vec!["reacher", "export", "--run", &ckpt, "--out", "x.sfb"];
+        a.extend(args.iter().copied());
+        let o = run_in(&dir, &a);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).contains(want), "{args:?}: {}", stderr(&o));
+        assert!(!dir.join("x.sfb").exists(), "{args:?} wrote the blob");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn zero_and_out_of_range_counts_are_refused_alike() {
+    let dir = tmp("zero");
+    let seed = repo("examples/seed.json");
+    for (args, want) in [
+        (
+            vec!["tabular", "learn", "--mdp", &seed, "--algo", "td", "--steps", "0"],
+            "'--steps <STEPS>': must be at least 1",
+        ),
+        (vec!["tabular", "demo", "fourroom", "--tasks", "0"], "'--tasks <TASKS>': must be at least 1"),
+        (
+            vec!["reacher", "eval", "--run", "x", "--learn-w", "--learn-steps", "0"],
+            "'--learn-steps <LEARN_STEPS>'",
+        ),
+        (vec!["reacher", "eval", "--run", "x", "--episodes", "0"], "'--episodes <EPISODES>'"),
+        (vec!["demo", "--episodes", "0"], "'--episodes <EPISODES>'"),
+    ] {
+        let o = run_in(&dir, &args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).contains(want), "{args:?}: {}", stderr(&o));
+    }
+    for (args, want) in [
+        (
+            vec!["reacher", "rollout", "--steps", "200"],
+            "--steps 200: an episode has 100 control steps; give 1..=100",
+        ),
+        (vec!["reacher", "rollout", "--steps", "0"], "--steps 0: an episode has 100 control steps"),
+        (vec!["hil", "--steps", "101", "--elf", "none.elf"], "--steps 101: an episode has 100 control steps"),
+        (
+            vec!["reacher", "render", "--out", "noext"],
+            "--out noext: the picture is a PNG; give a file name ending in .png",
+        ),
+    ] {
+        let o = run_in(&dir, &args);
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        assert!(stderr(&o).contains(want), "{args:?}: {}", stderr(&o));
+    }
+    assert!(!dir.join("noext").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn an_mdp_without_test_tasks_is_refused_by_gpi_and_learn() {
+    let dir = tmp("notest");
+    let text = std::fs::read_to_string(repo("examples/seed.json")).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["test_tasks"] = serde_json::json!([]);
+    std::fs::write(dir.join("m.json"), v.to_string()).unwrap();
+    for args in [
+        vec!["tabular", "gpi", "--mdp", "m.json"],
+        vec!["tabular", "learn", "--mdp", "m.json", "--algo", "td", "--steps", "10"],
+    ] {
+        let o = run_in(&dir, &args);
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        assert!(stderr(&o).contains("m.json: test_tasks is empty or absent"), "{}", stderr(&o));
+        assert!(o.stdout.is_empty(), "nothing printed but the error");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn text_output_says_what_the_json_says() {
+    let dir = tmp("text");
+    let seed = repo("examples/seed.json");
+    // gpi: the values themselves, not only the gaps.
+    let o = run_in(&dir, &["tabular", "gpi", "--mdp", &seed]);
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    let v: serde_json::Value =
+        serde_json::from_slice(&run_in(&dir, &["tabular", "gpi", "--mdp", &seed, "--json"]).stdout).unwrap();
+    let q = v["test_tasks"][0]["q_star"][0][0].as_f64().unwrap();
+    assert!(text.contains("q_star") && text.contains("q_best_source") && text.contains("q_gpi"), "{text}");
+    assert!(text.contains(&format!("{q:.4}")), "q_star[0][0] = {q:.4} not in\n{text}");
+    // learn: the algorithm's own name.
+    let o = run_in(&dir, &["tabular", "learn", "--mdp", &seed, "--algo", "sfql", "--steps", "200"]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.starts_with("SFs learned by sfql, 200 steps, seed 0"), "{text}");
+    assert!(!text.contains("Sfql"));
+    // inspect: labelled lines, no JSON fragments.
+    let o = run_in(&dir, &["inspect", &repo("models/reacher.sfb")]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success()
+            && text.contains("valid mlp blob")
+            && text.contains("MACs/decision   32560 unfolded, 6784 folded"),
+        "{text}"
+    );
+    assert!(!text.contains('{') && !text.contains('"'), "{text}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn fourroom_reports_a_difference_right_for_any_sign() {
+    let dir = tmp("fourroom");
+    let o = run_in(
+        &dir,
+        &["tabular", "demo", "fourroom", "--tasks", "1", "--steps", "10", "--seeds", "1", "--out", "."],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(!text.contains("NaN"), "{text}");
+    assert!(text.contains("one seed, so no spread"), "{text}");
+    let o = run_in(
+        &dir,
+        &["tabular", "demo", "fourroom", "--tasks", "3", "--steps", "300", "--seeds", "2", "--out", "."],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("fourroom.json")).unwrap()).unwrap();
+    let mean = |r: &serde_json::Value, k: &str| {
+        let x: Vec<f64> = r[k].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        x.iter().sum::<f64>() / x.len() as f64
+    };
+    for r in v["runs"].as_array().unwrap() {
+        // SFQL ahead means a positive number, whatever the sign of the rewards.
+        let d = mean(r, "sfql") - mean(r, "q_learning");
+        assert!((r["advantage"].as_f64().unwrap() - d).abs() < 1e-9);
+    }
+    assert!(v["advantage_std"].as_f64().is_some());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn old_spellings_still_work_and_help_names_the_exit_status() {
+    let dir = tmp("alias");
+    for args in [
+        vec!["reacher", "eval", "--checkpoint", "x", "--help"],
+        vec!["reacher", "dqn", "--task", "1", "--help"],
+        vec!["export", "--help"],
+    ] {
+        assert!(run_in(&dir, &args).status.success(), "{args:?}");
+    }
+    let help = String::from_utf8_lossy(&run_in(&dir, &["--help"]).stdout).into_owned();
+    assert!(
+        help.contains("Exit status:") && help.contains("3  the command ran, but a check it reports failed"),
+        "{help}"
+    );
+    assert!(!help.contains("\n  export"), "the old top-level export is hidden:\n{help}");
+    let reacher = String::from_utf8_lossy(&run_in(&dir, &["reacher", "--help"]).stdout).into_owned();
+    assert!(reacher.contains("export") && reacher.contains("train"), "{reacher}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_demo_names_what_to_install_before_doing_anything() {
+    // A PATH holding only the toolchain's own tools: no QEMU and no ARM GCC on it.
+    let sysroot = Command::new("rustc").args(["--print", "sysroot"]).output().unwrap();
+    let bin = PathBuf::from(String::from_utf8_lossy(&sysroot.stdout).trim()).join("bin");
+    let dir = tmp("preflight");
+    let o = Command::new(env!("CARGO_BIN_EXE_sf-train"))
+        .args(["demo", "--no-install", "--out", "o"])
+        .env("PATH", &bin)
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("the qemu-system-arm emulator (Debian package qemu-system-arm)"), "{e}");
+    assert!(e.contains("arm-none-eabi-gcc (Debian package gcc-arm-none-eabi)"), "{e}");
+    assert!(e.contains("sudo apt-get install -y qemu-system-arm gcc-arm-none-eabi"), "{e}");
+    assert!(!e.contains("error[E0463]") && !e.contains("can't find crate"), "{e}");
+    assert!(o.stdout.is_empty() && !dir.join("o").exists(), "nothing done or written before the check");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
