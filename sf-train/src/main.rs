@@ -140,3 +140,88 @@ mod tests {
         assert!(EXIT_STATUS.contains("3  the command ran, but a check it reports failed"));
     }
 }
+
+/// The README's `sf-train` commands against the real command line: each parses, and each
+/// default it shows is clap's.
+#[cfg(test)]
+#[path = "../tests/readme/mod.rs"]
+mod readme;
+
+#[cfg(test)]
+mod readme_tests {
+    use clap::{CommandFactory, Parser};
+
+    use super::readme::{concrete, sections, sf_train_args, shown_defaults};
+    use super::Cli;
+
+    /// Every `sf-train` command of the README's `sh` blocks.
+    fn readme_commands() -> Vec<String> {
+        let text = super::readme::readme();
+        let cmds: Vec<String> = sections(&text)
+            .into_iter()
+            .flat_map(|s| s.blocks.into_iter().flatten())
+            .filter_map(|c| sf_train_args(&c).map(|a| format!("sf-train {a}")))
+            .collect();
+        assert!(cmds.len() >= 15, "only {} sf-train commands found in the README", cmds.len());
+        cmds
+    }
+
+    #[test]
+    fn every_readme_command_parses() {
+        for cmd in readme_commands() {
+            let words = concrete(&cmd);
+            if let Err(e) = Cli::try_parse_from(&words) {
+                panic!("README command `{cmd}` does not parse as {words:?}:\n{e}");
+            }
+        }
+    }
+
+    /// The subcommand a README command names, and the words after it.
+    fn subcommand<'a>(root: &'a clap::Command, words: &[String]) -> &'a clap::Command {
+        let mut cmd = root;
+        for w in words.iter().skip(1) {
+            match cmd.find_subcommand(w) {
+                Some(sub) => cmd = sub,
+                None => break,
+            }
+        }
+        cmd
+    }
+
+    #[test]
+    fn every_default_the_readme_shows_is_the_real_one() {
+        let root = Cli::command();
+        let mut checked = 0;
+        for cmd in readme_commands() {
+            let sub = subcommand(&root, &concrete(&cmd));
+            for (flag, shown) in shown_defaults(&cmd) {
+                let name = flag.trim_start_matches("--");
+                let arg = sub
+                    .get_arguments()
+                    .find(|a| {
+                        a.get_long() == Some(name) || a.get_all_aliases().is_some_and(|al| al.contains(&name))
+                    })
+                    .unwrap_or_else(|| panic!("`{cmd}`: {} has no flag {flag}", sub.get_name()));
+                let real: Vec<String> =
+                    arg.get_default_values().iter().map(|v| v.to_string_lossy().into_owned()).collect();
+                assert!(!real.is_empty(), "`{cmd}` shows [{flag} {shown}] as a default, but {flag} has none");
+                assert_eq!(real.join(","), shown, "`{cmd}` shows [{flag} {shown}]; the default is {real:?}");
+                checked += 1;
+            }
+        }
+        assert!(checked >= 20, "only {checked} defaults shown in the README");
+    }
+
+    #[test]
+    fn a_wrong_default_would_fail() {
+        // The check above is real: the example, `--episodes 30` for eval, is caught.
+        let root = Cli::command();
+        let cmd = "sf-train reacher eval --run runs/NAME [--episodes 30]";
+        let sub = subcommand(&root, &concrete(cmd));
+        let arg = sub.get_arguments().find(|a| a.get_long() == Some("episodes")).expect("eval --episodes");
+        let real: Vec<String> =
+            arg.get_default_values().iter().map(|v| v.to_string_lossy().into_owned()).collect();
+        assert_eq!(shown_defaults(cmd), [("--episodes".to_string(), "30".to_string())]);
+        assert_ne!(real, ["30"]);
+    }
+}

@@ -1,7 +1,7 @@
 //! The committed blobs and golden vectors are exactly what the documented commands rebuild.
 //!
 //! - `models/reacher.sfb`, `models/reacher.golden.json`:
-//!   `sf-train export --checkpoint models/reacher-ckpt --out models/reacher.sfb --golden models/reacher.golden.json`
+//!   `sf-train reacher export --run models/reacher-ckpt --out models/reacher.sfb --golden models/reacher.golden.json`
 //!   (defaults: `--calib 4096 --seed 0 --w-frac-bits 12 --golden-obs 32`)
 //! - `models/seed-example.sfb`: `sf-train tabular export --mdp examples/seed.json --out models/seed-example.sfb`
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
