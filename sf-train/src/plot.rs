@@ -23,10 +23,21 @@ pub enum Mark {
     Cross,
 }
 
-/// Height in pixels of a legend strip holding `entries` entries in a `width`-pixel image.
-pub fn legend_height(entries: usize, width: u32) -> u32 {
-    let per_row = (width / 240).max(1) as usize;
-    (entries.div_ceil(per_row) as u32) * 24 + 12
+/// Legend entries per row: columns as wide as the longest label (about 8 px a character at
+/// the legend's 16 px font, plus the mark).
+fn per_row(width: u32, max_chars: usize) -> usize {
+    (width as usize / (max_chars * 8 + 48)).max(1)
+}
+
+/// Height in pixels of a legend strip of `entries` entries whose longest label has `max_chars`
+/// characters, in a `width`-pixel image.
+pub fn legend_height(entries: usize, max_chars: usize, width: u32) -> u32 {
+    (entries.div_ceil(per_row(width, max_chars)) as u32) * 24 + 12
+}
+
+/// The `max_chars` of [`legend_height`] for these labels.
+pub fn longest(labels: impl IntoIterator<Item = impl AsRef<str>>) -> usize {
+    labels.into_iter().map(|l| l.as_ref().chars().count()).max().unwrap_or(0)
 }
 
 /// Draws `entries` left to right (wrapping) in `area`, a strip of its own below the chart.
@@ -38,7 +49,7 @@ where
     DB::ErrorType: 'static,
 {
     let (w, _) = area.dim_in_pixel();
-    let per_row = (w / 240).max(1) as usize;
+    let per_row = per_row(w, longest(entries.iter().map(|e| &e.0)));
     let col = (w as usize / per_row) as i32;
     let font = ("sans-serif", 16).into_font();
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("drawing the legend: {e}");
@@ -101,7 +112,7 @@ pub fn line_chart(
     let integer_x = pts.clone().all(|&(x, _)| x.fract() == 0.0);
     let pad = ((y1 - y0) * 0.05).max(1e-9);
     let (width, height) = (900, 540);
-    let strip = legend_height(series.len(), width);
+    let strip = legend_height(series.len(), longest(series.iter().map(|s| s.label)), width);
     let root = BitMapBackend::new(path, (width, height + strip)).into_drawing_area();
     root.fill(&WHITE)?;
     let (top, bottom) = root.split_vertically(height);
@@ -150,7 +161,11 @@ pub fn grouped_bars(
     series: &[Bars<'_>],
 ) -> anyhow::Result<()> {
     let (width, height) = (1000, 540);
-    let strip = legend_height(series.len(), width);
+    let label = |s: &Bars<'_>| match &s.errors {
+        Some(_) => format!("{} (error bar: ± sd)", s.label),
+        None => s.label.to_string(),
+    };
+    let strip = legend_height(series.len(), longest(series.iter().map(label)), width);
     let root = BitMapBackend::new(path, (width, height + strip)).into_drawing_area();
     root.fill(&WHITE)?;
     let (top, bottom) = root.split_vertically(height);
@@ -204,11 +219,7 @@ pub fn grouped_bars(
                 ErrorBar::new_vertical(x_of(i) + width * 0.475, y - e, y, y + e, BLACK.stroke_width(2), 8)
             }))?;
         }
-        let label = match &s.errors {
-            Some(_) => format!("{} (bar: ± sd)", s.label),
-            None => s.label.to_string(),
-        };
-        entries.push((label, color, Mark::Square));
+        entries.push((label(s), color, Mark::Square));
     }
     legend_strip(&bottom, &entries)?;
     root.present()?;
@@ -229,8 +240,10 @@ mod tests {
 
     #[test]
     fn the_legend_strip_grows_with_its_entries() {
-        assert!(legend_height(8, 900) > legend_height(2, 900));
-        assert_eq!(legend_height(3, 1000), legend_height(1, 1000));
+        assert!(legend_height(8, 20, 900) > legend_height(2, 20, 900));
+        assert_eq!(legend_height(3, 20, 1000), legend_height(1, 20, 1000));
+        // Long labels take more rows than short ones.
+        assert!(legend_height(3, 40, 1000) > legend_height(3, 10, 1000));
     }
 
     #[test]

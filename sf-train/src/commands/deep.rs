@@ -226,7 +226,6 @@ pub fn results(
     out: &Path,
 ) -> anyhow::Result<ExitCode> {
     use sf_train::deep::results::{collect, load_policy};
-    use sf_train::plot::{grouped_bars, line_chart, Bars, Series};
     let seeds: Vec<u64> = seeds
         .split(',')
         .map(|s| s.trim().parse().with_context(|| format!("--seeds: {s:?}")))
@@ -234,57 +233,9 @@ pub fn results(
     let r = collect(runs, &seeds, episodes, epsilon)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating --out {}", out.display()))?;
     std::fs::write(out.join("reacher-transfer.json"), serde_json::to_string_pretty(&r)?)?;
-    // Bar chart: mean over seeds per test target, with the seeds' standard deviation.
-    let cats: Vec<String> = TEST_TARGETS.iter().map(|k| format!("target {k}")).collect();
-    let stats_of = |f: &dyn Fn(&sf_train::deep::results::Row) -> f64| -> (Vec<f64>, Vec<f64>) {
-        TEST_TARGETS
-            .iter()
-            .map(|&k| {
-                let v: Vec<f64> = r.rows.iter().filter(|x| x.target == k).map(f).collect();
-                let n = v.len().max(1) as f64;
-                let mean = v.iter().sum::<f64>() / n;
-                let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
-                (mean, var.sqrt())
-            })
-            .unzip()
-    };
-    let (gpi, gpi_sd) = stats_of(&|x| x.normalized_gpi);
-    let (src, src_sd) = stats_of(&|x| x.normalized_best_source);
-    let spread = |sd: Vec<f64>| (seeds.len() > 1).then_some(sd);
-    grouped_bars(
-        &out.join("reacher-zero-shot.png"),
-        &format!("Zero-shot return on the test targets, normalized (random 0, DQN 1), {} seeds", seeds.len()),
-        "normalized return",
-        &cats,
-        &[
-            Bars { label: "SF-DQN + GPI (zero-shot)", values: gpi, errors: spread(gpi_sd) },
-            Bars { label: "best single source", values: src, errors: spread(src_sd) },
-            Bars { label: "DQN on the task", values: vec![1.0; TEST_TARGETS.len()], errors: None },
-        ],
-    )?;
-    // Learning curves per training task, seed 0.
+    // The pictures: error bars across seeds; learning curves of the first seed's run.
     let (_, meta) = load_policy(&runs.join(format!("sfdqn-s{}", seeds[0])))?;
-    let series: Vec<Series> = (0..meta.tasks.len())
-        .map(|j| Series {
-            label: ["task 0 (target 0)", "task 1 (target 1)", "task 2 (target 2)", "task 3 (target 3)"]
-                .get(j)
-                .copied()
-                .unwrap_or("task"),
-            points: meta
-                .history
-                .iter()
-                .filter(|h| h.task == j)
-                .map(|h| (h.step as f64, h.eval_return))
-                .collect(),
-        })
-        .collect();
-    line_chart(
-        &out.join("reacher-learning-curves.png"),
-        "SF-DQN learning curves (GPI return on the current training task)",
-        "environment steps",
-        "return (100 steps)",
-        &series,
-    )?;
+    sf_train::deep::results::plot(&r, &meta.history, meta.tasks.len(), out)?;
     for row in &r.rows {
         println!(
             "seed {} target {:>2}: GPI {:>7.2}  best source {:>7.2}  DQN {:>7.2}  random {:>7.2}  normalized {:.3}",

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::checkpoint::{read_meta, resolve};
 use super::config::check_epsilon;
@@ -39,7 +39,7 @@ fn load_finished(run: &Path) -> anyhow::Result<(SfPolicy, super::checkpoint::Met
 }
 
 /// One seed × test task.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Row {
     /// Seed.
     pub seed: u64,
@@ -60,7 +60,7 @@ pub struct Row {
 }
 
 /// The whole table with its summary.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TransferResults {
     /// Evaluation episodes per entry.
     pub episodes: usize,
@@ -151,4 +151,61 @@ pub fn collect(
         std,
         sfdqn_wall_seconds: walls,
     })
+}
+
+/// Draws the table's two pictures into `out`: `reacher-zero-shot.png`, the mean normalized
+/// return per test target over the seeds with their standard deviation as error bars, and
+/// `reacher-learning-curves.png`, the evaluation curve of each training task in `history` (one
+/// run's, e.g. seed 0's).
+pub fn plot(
+    r: &TransferResults,
+    history: &[super::checkpoint::EvalPoint],
+    tasks: usize,
+    out: &Path,
+) -> anyhow::Result<()> {
+    use crate::plot::{grouped_bars, line_chart, Bars, Series};
+    let seeds = r.per_seed_mean.len();
+    let cats: Vec<String> = TEST_TARGETS.iter().map(|k| format!("target {k}")).collect();
+    let stats_of = |f: &dyn Fn(&Row) -> f64| -> (Vec<f64>, Vec<f64>) {
+        TEST_TARGETS
+            .iter()
+            .map(|&k| {
+                let v: Vec<f64> = r.rows.iter().filter(|x| x.target == k).map(f).collect();
+                let n = v.len().max(1) as f64;
+                let mean = v.iter().sum::<f64>() / n;
+                let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+                (mean, var.sqrt())
+            })
+            .unzip()
+    };
+    let (gpi, gpi_sd) = stats_of(&|x| x.normalized_gpi);
+    let (src, src_sd) = stats_of(&|x| x.normalized_best_source);
+    let spread = |sd: Vec<f64>| (seeds > 1).then_some(sd);
+    grouped_bars(
+        &out.join("reacher-zero-shot.png"),
+        &format!("Zero-shot return on the test targets, normalized (random 0, DQN 1), {seeds} seeds"),
+        "normalized return",
+        &cats,
+        &[
+            Bars { label: "SF-DQN + GPI (zero-shot)", values: gpi, errors: spread(gpi_sd) },
+            Bars { label: "best single source", values: src, errors: spread(src_sd) },
+            Bars { label: "DQN on the task", values: vec![1.0; TEST_TARGETS.len()], errors: None },
+        ],
+    )?;
+    let labels: Vec<String> = (0..tasks).map(|j| format!("task {j} (target {j})")).collect();
+    let series: Vec<Series> = labels
+        .iter()
+        .enumerate()
+        .map(|(j, label)| Series {
+            label,
+            points: history.iter().filter(|h| h.task == j).map(|h| (h.step as f64, h.eval_return)).collect(),
+        })
+        .collect();
+    line_chart(
+        &out.join("reacher-learning-curves.png"),
+        "SF-DQN learning curves (GPI return on the current training task)",
+        "environment steps",
+        "return (100 steps)",
+        &series,
+    )
 }

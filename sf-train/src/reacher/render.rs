@@ -20,7 +20,7 @@ pub fn final_distance(r: &Rollout, k: usize) -> f64 {
 /// end point, so the picture shows how close the episode got.
 pub fn render_png(r: &Rollout, path: &Path, title: &str, commanded: Option<usize>) -> anyhow::Result<()> {
     let (width, height) = (720, 760);
-    let strip = legend_height(6, width);
+    let strip = legend_height(6, 20, width);
     let root = BitMapBackend::new(path, (width, height + strip)).into_drawing_area();
     root.fill(&WHITE)?;
     let (top, bottom) = root.split_vertically(height);
