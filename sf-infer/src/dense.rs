@@ -1,8 +1,13 @@
 //! The int8 dense layer: `acc = bias + Σ_i W[r][i] · (x_i − zp_i)`, then requantization.
 //!
+//! The zero point leaves the inner loop: the caller centres the input once per layer into
+//! `x̃ = x − zp` in kernel order ([`crate::kernel::center`]), and the rows run through
+//! [`crate::kernel`]'s three-row dot products.
+//!
 //! One kernel serves the hidden layers (int8 output, fused ReLU) and the ψ heads (int16 output).
 
 use crate::fixed::{le_i32, requantize_i16, requantize_i8};
+use crate::kernel;
 
 /// The zero point of a layer's int8 input.
 #[derive(Debug, Clone, Copy)]
@@ -51,56 +56,67 @@ impl<'a> Dense<'a> {
             .map(|((w, b), (m, &s))| (w, le_i32(b), le_i32(m), s as i8))
     }
 
+    /// Runs `f(acc_r, multiplier_r, shift_r)` for every row in order, where
+    /// `acc_r = bias_r + Σ_i W_ri·x̃_i` (saturating the bias add, which the bias limit of
+    /// [`crate::fixed::BIAS_LIMIT`] keeps exact) and `xt` is the centred input in kernel order
+    /// ([`crate::kernel`]). Rows run three at a time through [`kernel::dot3_i8`].
+    #[inline]
+    fn for_each_acc(&self, xt: &[i16], mut f: impl FnMut(i32, i32, i8)) {
+        let cols = self.cols.max(1);
+        let mut params = self
+            .bias
+            .chunks_exact(4)
+            .zip(self.multiplier.chunks_exact(4).zip(self.shift))
+            .map(|(b, (m, &s))| (le_i32(b), le_i32(m), s as i8));
+        let blocks = self.weights.chunks_exact(kernel::ROWS * cols);
+        let rest = blocks.remainder();
+        for block in blocks {
+            for acc in kernel::dot3_i8(block, cols, xt) {
+                let Some((b, m, s)) = params.next() else { return };
+                f(acc.saturating_add(b), m, s);
+            }
+        }
+        for row in rest.chunks_exact(cols) {
+            let Some((b, m, s)) = params.next() else { return };
+            f(kernel::dot1_i8(row, xt).saturating_add(b), m, s);
+        }
+    }
+
     /// Hidden layer with fused ReLU: `y_r = clamp(zp_out + acc_r·M_r, zp_out, 127)`.
     ///
     /// Error per output: ≤ 1 LSB against the exact real requantization, then the documented
     /// clamp (see [`crate::fixed::requantize_i8`]).
     #[inline]
-    pub fn forward_relu(&self, x: &[i8], zp: ZeroPoint<'_>, zp_out: i8, y: &mut [i8]) {
-        for (out, (w, b, m, s)) in y.iter_mut().zip(self.rows()) {
-            *out = requantize_i8(accumulate(weights_i32(w), x, zp).saturating_add(b), m, s, zp_out, zp_out);
-        }
+    pub fn forward_relu(&self, xt: &[i16], zp_out: i8, y: &mut [i8]) {
+        let mut out = y.iter_mut();
+        self.for_each_acc(xt, |acc, m, s| {
+            if let Some(o) = out.next() {
+                *o = requantize_i8(acc, m, s, zp_out, zp_out);
+            }
+        });
     }
 
     /// Head rows as int16 ψ, combined with w on the fly: returns `Σ_r ψ_r · w_r` exactly in
     /// `i64`, where `ψ_r = clamp(acc_r·M_r, i16)` (error ≤ 1 LSB before the clamp).
     #[inline]
-    pub fn psi_dot_w(&self, x: &[i8], zp: ZeroPoint<'_>, w: &[i16]) -> i64 {
-        self.rows()
-            .zip(w)
-            .map(|((row, b, m, s), &wk)| {
-                let psi = requantize_i16(accumulate(weights_i32(row), x, zp).saturating_add(b), m, s);
-                i64::from(i32::from(psi) * i32::from(wk))
-            })
-            .sum()
+    pub fn psi_dot_w(&self, xt: &[i16], w: &[i16]) -> i64 {
+        let mut w = w.iter();
+        let mut q = 0i64;
+        self.for_each_acc(xt, |acc, m, s| {
+            if let Some(&wk) = w.next() {
+                q += i64::from(i32::from(requantize_i16(acc, m, s)) * i32::from(wk));
+            }
+        });
+        q
     }
 
     /// Head rows as int16 ψ values, into `out`.
-    pub fn psi(&self, x: &[i8], zp: ZeroPoint<'_>, out: &mut [i16]) {
-        for (o, (row, b, m, s)) in out.iter_mut().zip(self.rows()) {
-            *o = requantize_i16(accumulate(weights_i32(row), x, zp).saturating_add(b), m, s);
-        }
-    }
-}
-
-/// An int8 weight row, stored as bytes, as `i32` values.
-#[inline]
-fn weights_i32(w: &[u8]) -> impl Iterator<Item = i32> + '_ {
-    w.iter().map(|&w| i32::from(w as i8))
-}
-
-/// `Σ_i w_i · (x_i − zp_i)`. With int8 weights: at most 256 terms of magnitude ≤ 128·255, so
-/// it is exact in `i32`. With the int16 folded weights of [`crate::fold`] (|w| ≤ 32767): at
-/// most `32767·255·256 < 2^31`, still exact.
-#[inline]
-pub(crate) fn accumulate(w: impl Iterator<Item = i32>, x: &[i8], zp: ZeroPoint<'_>) -> i32 {
-    match zp {
-        ZeroPoint::Tensor(z) => {
-            let z = i32::from(z);
-            w.zip(x).map(|(w, &x)| w * (i32::from(x) - z)).sum()
-        }
-        ZeroPoint::PerElement(zs) => {
-            w.zip(x).zip(zs).map(|((w, &x), &z)| w * (i32::from(x) - i32::from(z as i8))).sum()
-        }
+    pub fn psi(&self, xt: &[i16], out: &mut [i16]) {
+        let mut out = out.iter_mut();
+        self.for_each_acc(xt, |acc, m, s| {
+            if let Some(o) = out.next() {
+                *o = requantize_i16(acc, m, s);
+            }
+        });
     }
 }

@@ -63,12 +63,13 @@ pub fn saturating_rounding_doubling_high_mul(a: i32, b: i32) -> i32 {
 /// Error: `|result − x / 2^exponent| ≤ ½`.
 #[inline]
 pub fn rounding_divide_by_pot(x: i32, exponent: u32) -> i32 {
+    // All in i32: `mask < 2^31`, and `x & mask` keeps the same low bits as the reference's
+    // sign-extended i64 would.
     let e = exponent.min(31);
-    let x = i64::from(x);
-    let mask = (1i64 << e) - 1;
+    let mask = ((1u32 << e) - 1) as i32;
     let remainder = x & mask;
-    let threshold = (mask >> 1) + i64::from(x < 0);
-    ((x >> e) + i64::from(remainder > threshold)) as i32
+    let threshold = (mask >> 1) + i32::from(x < 0);
+    (x >> e) + i32::from(remainder > threshold)
 }
 
 /// `x · multiplier · 2^(shift − 31)`, rounded: TFLite's `MultiplyByQuantizedMultiplier`.
@@ -81,11 +82,48 @@ pub fn rounding_divide_by_pot(x: i32, exponent: u32) -> i32 {
 /// `|result − x·M| ≤ ½ + 2^-(R+1) ≤ 1` LSB, where `M = multiplier · 2^(shift − 31)`.
 #[inline]
 pub fn multiply_by_quantized_multiplier(x: i32, multiplier: i32, shift: i8) -> i32 {
+    if shift <= 0 && multiplier > 0 {
+        // The case every layer of a valid blob takes (multiplier in [2^30, 2^31), M < 1), in
+        // one widening multiply: `⌊(a·b + 2^30) / 2^31⌋` equals the reference's
+        // nudge-then-truncate for every product but MIN·MIN, which a positive multiplier rules
+        // out (for a·b < 0 both round a tie toward +∞ and all else to nearest). So this is
+        // bit-exact with TFLite and with CMSIS-NN's `arm_nn_doubling_high_mult_no_sat`.
+        let high = ((mul_wide(x, multiplier) + (1 << 30)) >> 31) as i32;
+        return rounding_divide_by_pot(high, u32::from(shift.unsigned_abs()));
+    }
     let shift = shift.clamp(-31, 31);
     let left = u32::from(shift.max(0).unsigned_abs());
     let right = u32::from(shift.min(0).unsigned_abs());
     let shifted = saturate_i32(i64::from(x) << left);
     rounding_divide_by_pot(saturating_rounding_doubling_high_mul(shifted, multiplier), right)
+}
+
+/// `a·b` as `i64`. On the Cortex-M0, which has no long multiply, a 64-bit product is a call to
+/// `__aeabi_lmul`; four 16 × 16-bit multiplies are much cheaper there. Elsewhere it is one
+/// `SMULL` (or the host's multiply).
+#[inline(always)]
+pub(crate) fn mul_wide(a: i32, b: i32) -> i64 {
+    #[cfg(sf_v6m)]
+    {
+        mul_wide_halves(a, b)
+    }
+    #[cfg(not(sf_v6m))]
+    {
+        i64::from(a) * i64::from(b)
+    }
+}
+
+/// `a·b` from 16-bit halves: `a = ah·2^16 + al`, `b = bh·2^16 + bl` with `al, bl` unsigned, so
+/// `a·b = ah·bh·2^32 + (ah·bl + al·bh)·2^16 + al·bl`; every partial product fits 32 bits.
+#[inline(always)]
+#[cfg_attr(not(any(sf_v6m, test)), allow(dead_code))]
+pub(crate) fn mul_wide_halves(a: i32, b: i32) -> i64 {
+    let (ah, al) = (a >> 16, (a & 0xFFFF) as u32);
+    let (bh, bl) = (b >> 16, (b & 0xFFFF) as u32);
+    let low = i64::from(al * bl);
+    // |ah·bl| < 2^31 and |al·bh| < 2^31, but their sum may not fit i32.
+    let mid = i64::from(ah * bl as i32) + i64::from(al as i32 * bh);
+    (i64::from(ah * bh) << 32) + (mid << 16) + low
 }
 
 /// Requantizes an int32 accumulator to an int8 activation:
@@ -140,8 +178,13 @@ pub fn saturate_i16(x: i32) -> i16 {
 
 /// Reads a little-endian `i32` from a 4-byte chunk (missing bytes read as zero; callers pass
 /// chunks from `chunks_exact(4)`).
-#[inline]
+#[inline(always)]
 pub(crate) fn le_i32(b: &[u8]) -> i32 {
+    // The slice pattern is one length check and one word load; a byte-copy loop was ~16
+    // instructions at the firmware's opt-level "s", paid twice per output row.
+    if let [b0, b1, b2, b3, ..] = b {
+        return i32::from_le_bytes([*b0, *b1, *b2, *b3]);
+    }
     let mut a = [0u8; 4];
     for (dst, src) in a.iter_mut().zip(b) {
         *dst = *src;
@@ -198,6 +241,67 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// The reference implementation the fast paths must equal: TFLite's, in `i64` throughout.
+    fn reference_mbqm(x: i32, multiplier: i32, shift: i8) -> i32 {
+        let shift = shift.clamp(-31, 31);
+        let left = u32::from(shift.max(0).unsigned_abs());
+        let right = u32::from(shift.min(0).unsigned_abs());
+        let shifted = saturate_i32(i64::from(x) << left);
+        let high = saturating_rounding_doubling_high_mul(shifted, multiplier);
+        let e = right.min(31);
+        let xx = i64::from(high);
+        let mask = (1i64 << e) - 1;
+        let remainder = xx & mask;
+        let threshold = (mask >> 1) + i64::from(xx < 0);
+        ((xx >> e) + i64::from(remainder > threshold)) as i32
+    }
+
+    #[test]
+    fn fast_requantization_is_bit_exact_with_the_reference() {
+        let mut s = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s
+        };
+        let edges = [0, 1, -1, 2, -2, i32::MAX, i32::MIN, i32::MIN + 1, 1 << 30, -(1 << 30), 12345, -12345];
+        let mults = [1 << 30, i32::MAX, i32::MIN, -1, 0, 1, (1 << 30) + 1, 0x5a5a_5a5a];
+        for shift in -33i8..=33 {
+            for &x in &edges {
+                for &m in &mults {
+                    assert_eq!(multiply_by_quantized_multiplier(x, m, shift), reference_mbqm(x, m, shift));
+                }
+            }
+            for _ in 0..if cfg!(miri) { 20 } else { 20_000 } {
+                let (x, m) = ((next() as i32) >> (next() % 32), next() as i32);
+                assert_eq!(
+                    multiply_by_quantized_multiplier(x, m, shift),
+                    reference_mbqm(x, m, shift),
+                    "{x} {m} {shift}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn wide_multiply_from_halves_is_exact() {
+        let edges = [0, 1, -1, 0xFFFF, 0x10000, -0x10000, i32::MAX, i32::MIN, i32::MIN + 1, 0x7FFF_0001];
+        for &a in &edges {
+            for &b in &edges {
+                assert_eq!(mul_wide_halves(a, b), i64::from(a) * i64::from(b), "{a} {b}");
+            }
+        }
+        let mut s = 0x2545_F491_4F6C_DD1Du64;
+        for _ in 0..if cfg!(miri) { 100 } else { 100_000 } {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            let (a, b) = (s as i32, (s >> 32) as i32);
+            assert_eq!(mul_wide_halves(a, b), i64::from(a) * i64::from(b));
         }
     }
 

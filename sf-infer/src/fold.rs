@@ -28,8 +28,11 @@
 //! `E` clamped to [`EXP_MIN`] (a head whose one activation step moves Q by more than 2^46
 //! Q-LSBs, which a quantizer never emits) and the unfolded ψ's int16 clamp.
 
-use crate::dense::{accumulate, Dense};
+use crate::capacity::MAX_FEATURES;
+use crate::dense::Dense;
 use crate::error::{Error, Result};
+use crate::kernel::{self, kernel_index, ROWS};
+use crate::scratch::Wide;
 use crate::task::Task;
 
 /// The smallest folding exponent; below it `v` saturates (see the module doc).
@@ -68,7 +71,8 @@ enum State {
 pub struct FoldedTask<const V: usize, const R: usize> {
     state: State,
     task: Task,
-    v: [i16; V],
+    /// Row-major, each row in kernel order ([`crate::kernel`]), 4-byte aligned.
+    v: Wide<V>,
     bias: [i64; R],
     exp: [i8; R],
 }
@@ -76,7 +80,7 @@ pub struct FoldedTask<const V: usize, const R: usize> {
 impl<const V: usize, const R: usize> FoldedTask<V, R> {
     /// An empty buffer; using it before a task is folded gives [`Error::NoTask`].
     pub const fn new() -> Self {
-        FoldedTask { state: State::Empty, task: Task::EMPTY, v: [0; V], bias: [0; R], exp: [0; R] }
+        FoldedTask { state: State::Empty, task: Task::EMPTY, v: Wide([0; V]), bias: [0; R], exp: [0; R] }
     }
 
     /// The RAM this buffer occupies, in bytes.
@@ -145,7 +149,7 @@ impl<const V: usize, const R: usize> FoldedTask<V, R> {
         let w = task.w();
         for r in 0..rows {
             let head = heads(r)?;
-            let v = self.v.get_mut(r * cols..(r + 1) * cols).ok_or(Error::FoldBufferTooSmall)?;
+            let v = self.v.0.get_mut(r * cols..(r + 1) * cols).ok_or(Error::FoldBufferTooSmall)?;
             let (bias, exp) = fold_row(&head, w, v);
             *self.bias.get_mut(r).ok_or(Error::FoldBufferTooSmall)? = bias;
             *self.exp.get_mut(r).ok_or(Error::FoldBufferTooSmall)? = exp;
@@ -156,18 +160,62 @@ impl<const V: usize, const R: usize> FoldedTask<V, R> {
         Ok(())
     }
 
-    /// The folded row `r`: `(v, c, E)`, checked against the model's `rows × cols`.
+    /// The folded row `r`: `(v, c, E)`, `v` in kernel order, checked against the model's
+    /// `rows × cols`.
     pub(crate) fn row(&self, r: usize, rows: usize, cols: usize) -> Result<(&[i16], i64, i8)> {
+        self.check(rows, cols)?;
+        let v = self.v.0.get(r * cols..(r + 1) * cols).ok_or(Error::FoldMismatch)?;
+        let c = *self.bias.get(r).ok_or(Error::FoldMismatch)?;
+        let e = *self.exp.get(r).ok_or(Error::FoldMismatch)?;
+        Ok((v, c, e))
+    }
+
+    /// Checks that the buffer holds a task folded for a model of `rows × cols`.
+    pub(crate) fn check(&self, rows: usize, cols: usize) -> Result<()> {
         match self.state {
             State::Folded { rows: fr, cols: fc } if usize::from(fr) == rows && usize::from(fc) == cols => {
-                let v = self.v.get(r * cols..(r + 1) * cols).ok_or(Error::FoldMismatch)?;
-                let c = *self.bias.get(r).ok_or(Error::FoldMismatch)?;
-                let e = *self.exp.get(r).ok_or(Error::FoldMismatch)?;
-                Ok((v, c, e))
+                Ok(())
             }
             State::Empty => Err(Error::NoTask),
             _ => Err(Error::FoldMismatch),
         }
+    }
+
+    /// Runs `f(row, Q_row)` for rows `first .. first + n` in order, with
+    /// `Q = round((Σ_i v_i·x̃_i + c)·2^-E)` and `xt` the centred last activations in kernel
+    /// order. The rows run three at a time through [`kernel::dot3_i16`].
+    pub(crate) fn for_each_q(
+        &self,
+        first: usize,
+        n: usize,
+        rows: usize,
+        cols: usize,
+        xt: &[i16],
+        mut f: impl FnMut(usize, i64),
+    ) -> Result<()> {
+        self.check(rows, cols)?;
+        let end = first.checked_add(n).filter(|&e| e <= rows).ok_or(Error::FoldMismatch)?;
+        let v = self.v.0.get(first * cols..end * cols).ok_or(Error::FoldMismatch)?;
+        let bias = self.bias.get(first..end).ok_or(Error::FoldMismatch)?;
+        let exp = self.exp.get(first..end).ok_or(Error::FoldMismatch)?;
+        let mut params = bias.iter().zip(exp).enumerate().map(|(i, (&c, &e))| (first + i, c, e));
+        let mut emit = |acc: i32| {
+            if let Some((r, c, e)) = params.next() {
+                f(r, shift_round_i64(i64::from(acc).saturating_add(c), -i32::from(e)));
+            }
+        };
+        let width = cols.max(1);
+        let blocks = v.chunks_exact(ROWS * width);
+        let rest = blocks.remainder();
+        for block in blocks {
+            for acc in kernel::dot3_i16(block, width, xt) {
+                emit(acc);
+            }
+        }
+        for row in rest.chunks_exact(width) {
+            emit(kernel::dot1_i16(row, xt));
+        }
+        Ok(())
     }
 }
 
@@ -177,55 +225,81 @@ impl<const V: usize, const R: usize> Default for FoldedTask<V, R> {
     }
 }
 
-/// `Q = round((Σ_i v_i·x̃_i + c)·2^-E)` for one folded row.
-#[inline]
-pub(crate) fn folded_q(v: &[i16], c: i64, exp: i8, x: &[i8], zp: crate::dense::ZeroPoint<'_>) -> i64 {
-    let acc = accumulate(v.iter().map(|&v| i32::from(v)), x, zp);
-    shift_round_i64(i64::from(acc).saturating_add(c), -i32::from(exp))
-}
-
 /// Folds one (policy, action) block of d head rows with `w` into `v`, returning `(c, E)`.
 ///
-/// The column sums `V_i = Σ_k W_ki·m_k·w_k·2^(s_k − 31)` are computed in `i64` (a product is
-/// at most `2^53`), each term aligned to the largest shift among the rows with `w_k ≠ 0` by an
-/// arithmetic right shift. That truncates by less than one unit per term, `d` units in all,
-/// which is at most ¼ LSB of `v` whenever the aligned sums keep ≥ 22 bits (`g ≤ −7` below);
-/// otherwise the exact `i128` path runs. So each `v_i` is within ¾ LSB of `V_i·2^E` (1 LSB
-/// when it saturates at ±32767), inside the bound of the module doc. The `i64` path is what
-/// keeps folding affordable on a Cortex-M0, which has no 64-bit multiply and whose `i128`
-/// multiply is a long library call.
+/// The column sums `V_i = Σ_k W_ki·m_k·w_k·2^(s_k − 31)` are computed from one 31-bit
+/// coefficient per row, `c_k = ⌊m_k·w_k·2^(s_k − top − r)⌋` (`top` the largest shift among
+/// the rows with `w_k ≠ 0`, `r ≥ 0` just large enough for `|c_k| < 2^31`), as
+/// `X'_i = Σ_k W_ki·c_k`: two exact `i32` sums over the 16-bit halves of `c_k`, so a term is two
+/// 32-bit multiplies even on a Cortex-M0, which has no 64-bit multiply. Each `c_k` is within one
+/// unit of its real value, so `|X'_i − X_i| < err = 128·(rows with w_k ≠ 0)`, where
+/// `V_i = X_i·2^(top − 31 + r)`.
+///
+/// The exponent E is the exact fold's whenever the bit length of `max_i |X_i|` is certain from
+/// `max_i |X'_i| ± err`, and each `v_i = round(X'_i·2^g)` is then within
+/// `½ + err·2^g ≤ ¾` LSB of `V_i·2^E` when `g ≤ −2 − bits(err)`, inside the bound of the module
+/// doc. Otherwise (a head whose columns nearly cancel) the exact `i128` path runs. The `i128`
+/// path is exact; this one exists because folding is `P·A·d·h` terms per task, and on a
+/// Cortex-M0 an `i64` or `i128` multiply per term is a long library call.
 fn fold_row(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> (i64, i8) {
+    match fold_row_fast(head, w, v) {
+        Some(folded) => folded,
+        None => fold_row_exact(head, w, v),
+    }
+}
+
+/// The fast path of [`fold_row`], or `None` where its precision is not certain.
+fn fold_row_fast(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> Option<(i64, i8)> {
     let rows = || head.rows().zip(w);
     let active = || rows().filter(|(_, &wk)| wk != 0);
+    let cols = v.len();
     let Some(top) = active().map(|((_, _, _, s), _)| i32::from(s)).max() else {
         v.fill(0);
-        return (0, 0);
+        return Some((0, 0));
     };
-    let column64 = |i: usize| -> i64 {
-        active()
-            .map(|((weights, _, m, s), &wk)| {
-                let ww = i32::from(weights.get(i).map_or(0, |&b| b as i8)) * i32::from(wk);
-                (i64::from(ww) * i64::from(m)) >> ((top - i32::from(s)).clamp(0, 63) as u32)
-            })
-            .sum()
+    // C_k = m_k·w_k·2^(s_k − top), |C_k| < 2^46; then c_k = C_k >> r with |c_k| < 2^31.
+    let wide =
+        |m: i32, s: i8, wk: i16| (i64::from(m) * i64::from(wk)) >> ((top - i32::from(s)).clamp(0, 63) as u32);
+    let c_max = rows().map(|((_, _, m, s), &wk)| wide(m, s, wk).unsigned_abs()).max().unwrap_or(0);
+    let r = (64 - c_max.leading_zeros() as i32 - 31).max(0);
+    let mut hi = [0i32; MAX_FEATURES];
+    let mut lo = [0i32; MAX_FEATURES];
+    let mut d = 0;
+    for (((_, _, m, s), &wk), (h, l)) in rows().zip(hi.iter_mut().zip(lo.iter_mut())) {
+        let c = (wide(m, s, wk) >> r) as i32;
+        (*h, *l) = (c >> 16, c & 0xFFFF);
+        d += 1;
+    }
+    let (hi, lo) = (hi.get(..d).unwrap_or(&[]), lo.get(..d).unwrap_or(&[]));
+    let stride = cols.max(1);
+    // X'_i: |W·hi| ≤ 2^22 and |W·lo| < 2^23, 32 terms at most: both sums are exact in i32.
+    let column = |i: usize| -> i64 {
+        let weights = head.weights.get(i..).unwrap_or(&[]).iter().step_by(stride);
+        let (mut ah, mut al) = (0i32, 0i32);
+        for ((&wt, &h), &l) in weights.zip(hi).zip(lo) {
+            let wv = i32::from(wt as i8);
+            ah += wv * h;
+            al += wv * l;
+        }
+        (i64::from(ah) << 16) + i64::from(al)
     };
-    let s_max = (0..v.len()).map(|i| column64(i).unsigned_abs()).max().unwrap_or(0);
-    let exp = if s_max == 0 {
-        0
-    } else {
-        let bits = 64 - s_max.leading_zeros() as i32;
-        46 - bits - top
-    };
+    let s_max = (0..cols).map(|i| column(i).unsigned_abs()).max().unwrap_or(0);
+    let err = 128 * active().count() as u64;
+    let bits = |x: u64| 64 - x.leading_zeros() as i32;
+    if s_max <= err || bits(s_max - err) != bits(s_max + err) {
+        return None;
+    }
+    let exp = 46 - bits(s_max) - r - top;
     let exp = exp.min(bias_exp_cap(head, w)).clamp(i32::from(EXP_MIN), i32::from(EXP_MAX));
-    let g = top - 31 + exp;
-    if s_max != 0 && g > -7 {
-        return fold_row_exact(head, w, v);
+    let g = r + top - 31 + exp;
+    if g > -2 - bits(err) {
+        return None;
     }
-    for (i, out) in v.iter_mut().enumerate() {
-        let x = shift_round_i128(i128::from(column64(i)), g);
-        *out = x.clamp(-i128::from(i16::MAX), i128::from(i16::MAX)) as i16;
+    for (p, out) in v.iter_mut().enumerate() {
+        let x = shift_round_i64(column(kernel_index(p, cols)), g);
+        *out = x.clamp(-i64::from(i16::MAX), i64::from(i16::MAX)) as i16;
     }
-    (fold_bias(head, w, exp), exp as i8)
+    Some((fold_bias(head, w, exp), exp as i8))
 }
 
 /// The largest E at which `c = round(C·2^E)` fits an `i64` with room for the `i32` sum of
@@ -284,8 +358,10 @@ fn fold_row_exact(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> (i64, i8) {
     let exp = if s_max == 0 { 0 } else { 46 - bits - base };
     let exp = exp.min(bias_exp_cap(head, w)).clamp(i32::from(EXP_MIN), i32::from(EXP_MAX));
     let g = base - 31 + exp;
-    for (i, out) in v.iter_mut().enumerate() {
-        *out = shift_round_i128(column(i), g).clamp(-i128::from(i16::MAX), i128::from(i16::MAX)) as i16;
+    let cols = v.len();
+    for (p, out) in v.iter_mut().enumerate() {
+        *out = shift_round_i128(column(kernel_index(p, cols)), g)
+            .clamp(-i128::from(i16::MAX), i128::from(i16::MAX)) as i16;
     }
     (fold_bias(head, w, exp), exp as i8)
 }
@@ -323,10 +399,34 @@ fn shift_round_i128(x: i128, g: i32) -> i128 {
     }
 }
 
-/// `x · 2^g` for `i64`, as [`shift_round_i128`], saturated to `i64`.
+/// `x · 2^g` for `i64`: [`shift_round_i128`] saturated to `i64`, in 64-bit arithmetic (the
+/// `i128` one is a long library call on a Cortex-M, and this runs once per folded row per
+/// decision).
 #[inline]
 fn shift_round_i64(x: i64, g: i32) -> i64 {
-    shift_round_i128(i128::from(x), g).clamp(i128::from(i64::MIN), i128::from(i64::MAX)) as i64
+    if g >= 0 {
+        let g = g.min(63) as u32;
+        if x == 0 {
+            0
+        } else if x.unsigned_abs().leading_zeros() > g {
+            x << g
+        } else if x > 0 {
+            i64::MAX
+        } else {
+            i64::MIN
+        }
+    } else {
+        // Half away from zero on the magnitude: add the highest dropped bit.
+        let e = (-g).min(127) as u32;
+        let mag = x.unsigned_abs();
+        let q = mag.checked_shr(e).unwrap_or(0) + (mag.checked_shr(e - 1).unwrap_or(0) & 1);
+        // q ≤ 2^62 + 1 for e ≥ 1, so it fits.
+        if x < 0 {
+            -(q as i64)
+        } else {
+            q as i64
+        }
+    }
 }
 
 #[cfg(test)]
@@ -365,14 +465,13 @@ mod tests {
                 .collect();
             let head = Dense { weights: &weights, bias: &bias, multiplier: &mult, shift: &shift, cols: h };
             let (mut a, mut b) = ([0i16; 64], [0i16; 64]);
-            let fast = fold_row(&head, &w, &mut a);
             let exact = fold_row_exact(&head, &w, &mut b);
+            let Some(fast) = fold_row_fast(&head, &w, &mut a) else { continue };
             assert_eq!(fast, exact, "case {case}: (c, E)");
             for (p, q) in a.iter().zip(&b) {
                 max_diff = max_diff.max((i32::from(*p) - i32::from(*q)).abs());
             }
-            let top = shift.iter().zip(&w).filter(|(_, &wk)| wk != 0).map(|(&s, _)| s as i8).max();
-            fast_runs += usize::from(top.is_some());
+            fast_runs += 1;
         }
         assert!(max_diff <= 1, "v differs by {max_diff} LSB");
         assert!(fast_runs > 300);
@@ -384,6 +483,28 @@ mod tests {
         assert_eq!(folded_task_bytes(2304, 36), FoldedTask::<2304, 36>::BYTES);
         assert_eq!(folded_task_bytes(7, 3), FoldedTask::<7, 3>::BYTES);
         assert_eq!(folded_task_bytes(4096, 144), FoldedTask::<4096, 144>::BYTES);
+    }
+
+    /// The 64-bit `shift_round_i64` equals the `i128` reference saturated to `i64`.
+    #[test]
+    fn shift_round_i64_matches_the_i128_reference() {
+        let reference = |x: i64, g: i32| {
+            shift_round_i128(i128::from(x), g).clamp(i128::from(i64::MIN), i128::from(i64::MAX)) as i64
+        };
+        let mut s = 0x2545_F491_4F6C_DD1Du64;
+        let specials = [0i64, 1, -1, 2, -2, 3, -3, i64::MAX, i64::MIN, i64::MIN + 1, 1 << 62, -(1 << 62)];
+        for g in -70..=70 {
+            for &x in &specials {
+                assert_eq!(shift_round_i64(x, g), reference(x, g), "x={x} g={g}");
+            }
+            for _ in 0..200 {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                let x = (s as i64) >> (s % 63);
+                assert_eq!(shift_round_i64(x, g), reference(x, g), "x={x} g={g}");
+            }
+        }
     }
 
     #[test]

@@ -34,7 +34,10 @@
 //! ## Modules, one concept each
 //! - [`blob`]: the container (header, CRC) and [`blob::BlobView`].
 //! - `meta` (private): the postcard body of each model kind — the format, in one place.
-//! - [`fixed`]: every integer kernel (requantization, saturation, exact dot) and its error bound.
+//! - [`fixed`]: the scalar integer arithmetic (requantization, saturation, exact dot) and its
+//!   error bound.
+//! - `kernel` (private): the dot-product kernels of every layer, portable and, on `thumbv7em`,
+//!   `SXTB16`/`SMLAD` assembly, and the activation layout they share.
 //! - [`tabular`], [`mlp`]: the two model kinds; [`model`] puts them behind one API.
 //! - [`task`]: w in fixed point. [`gpi`]: the decision and its tie-break.
 //! - [`scratch`]: the only working memory, sized by a const generic.
@@ -83,6 +86,7 @@ pub mod error;
 pub mod fixed;
 pub mod fold;
 pub mod gpi;
+mod kernel;
 mod meta;
 pub mod mlp;
 pub mod model;

@@ -13,8 +13,9 @@ use crate::capacity::{MAX_ACTIONS, MAX_FEATURES, MAX_HIDDEN_LAYERS, MAX_INPUTS, 
 use crate::dense::{Dense, ZeroPoint};
 use crate::error::{Array, Dim, Error, Result};
 use crate::fixed::{le_i32, requantize_i8, BIAS_LIMIT, MAX_FRAC_BITS, MULTIPLIER_MIN, SHIFT_MAX, SHIFT_MIN};
-use crate::fold::{folded_q, FoldedTask};
+use crate::fold::FoldedTask;
 use crate::gpi::{Best, Decision};
+use crate::kernel;
 use crate::meta::{DenseMeta, MlpMeta};
 use crate::scratch::Scratch;
 use crate::tabular::checked_dim;
@@ -264,20 +265,22 @@ impl<'a> MlpModel<'a> {
         self.hidden_widths().last().unwrap_or(self.inputs)
     }
 
-    /// Runs trunk `trunk` on `obs`; returns the last activations and their zero point.
+    /// Runs trunk `trunk` on `obs`; returns the last activations, centred and in kernel order
+    /// ([`crate::kernel`]), in `scratch`'s int16 buffer.
     fn trunk_forward<'s, const W: usize>(
         &self,
         trunk: usize,
         obs: &[i16],
         scratch: &'s mut Scratch<W>,
-    ) -> Result<(&'s [i8], ZeroPoint<'a>)> {
+    ) -> Result<&'s [i16]> {
         if obs.len() != self.inputs {
             return Err(Error::InputLengthMismatch);
         }
         if self.scratch_width() > W {
             return Err(Error::ScratchTooSmall);
         }
-        let Scratch { a, b } = scratch;
+        let Scratch { xt, a, b } = scratch;
+        let xt = &mut xt.0;
         let mut src: &mut [i8] = a;
         let mut dst: &mut [i8] = b;
         for (((x, &o), m), (&s, &z)) in src
@@ -301,16 +304,21 @@ impl<'a> MlpModel<'a> {
                 .hidden_zero_point(trunk, layer)
                 .ok_or(Error::PayloadLengthMismatch(Array::HiddenZeroPoint))?;
             let x = src.get(..len).ok_or(Error::ScratchTooSmall)?;
+            let x_centred = xt.get_mut(..len).ok_or(Error::ScratchTooSmall)?;
+            kernel::center(x, zp, x_centred);
             let y = dst.get_mut(..rows).ok_or(Error::ScratchTooSmall)?;
-            dense.forward_relu(x, zp, zp_out, y);
+            dense.forward_relu(x_centred, zp_out, y);
             core::mem::swap(&mut src, &mut dst);
             row += rows;
             weight += rows * cols;
             len = rows;
             zp = ZeroPoint::Tensor(zp_out);
         }
-        let src: &'s [i8] = src;
-        Ok((src.get(..len).ok_or(Error::ScratchTooSmall)?, zp))
+        let x = src.get(..len).ok_or(Error::ScratchTooSmall)?;
+        let x_centred = xt.get_mut(..len).ok_or(Error::ScratchTooSmall)?;
+        kernel::center(x, zp, x_centred);
+        let xt: &'s [i16] = xt;
+        xt.get(..len).ok_or(Error::ScratchTooSmall)
     }
 
     /// The hidden layer whose weights start at `weight` and whose rows start at `row`.
@@ -361,8 +369,8 @@ impl<'a> MlpModel<'a> {
             return Err(Error::ActionOutOfRange);
         }
         let out = out.get_mut(..self.features).ok_or(Error::OutputTooShort)?;
-        let (x, zp) = self.trunk_forward(self.trunk_of(policy), obs, scratch)?;
-        self.head_rows(policy, action)?.psi(x, zp, out);
+        let xt = self.trunk_forward(self.trunk_of(policy), obs, scratch)?;
+        self.head_rows(policy, action)?.psi(xt, out);
         Ok(())
     }
 
@@ -394,9 +402,9 @@ impl<'a> MlpModel<'a> {
             return Err(Error::PolicyOutOfRange);
         }
         let out = out.get_mut(..self.actions).ok_or(Error::OutputTooShort)?;
-        let (x, zp) = self.trunk_forward(self.trunk_of(policy), obs, scratch)?;
+        let xt = self.trunk_forward(self.trunk_of(policy), obs, scratch)?;
         for (action, q) in out.iter_mut().enumerate() {
-            *q = self.head_rows(policy, action)?.psi_dot_w(x, zp, w);
+            *q = self.head_rows(policy, action)?.psi_dot_w(xt, w);
         }
         Ok(())
     }
@@ -412,15 +420,15 @@ impl<'a> MlpModel<'a> {
         let mut best = Best::new();
         match self.layout {
             TrunkLayout::Shared => {
-                let (x, zp) = self.trunk_forward(0, obs, scratch)?;
+                let xt = self.trunk_forward(0, obs, scratch)?;
                 for policy in 0..self.policies {
-                    self.offer_heads(policy, x, zp, w, &mut best)?;
+                    self.offer_heads(policy, xt, w, &mut best)?;
                 }
             }
             TrunkLayout::PerPolicy => {
                 for policy in 0..self.policies {
-                    let (x, zp) = self.trunk_forward(policy, obs, scratch)?;
-                    self.offer_heads(policy, x, zp, w, &mut best)?;
+                    let xt = self.trunk_forward(policy, obs, scratch)?;
+                    self.offer_heads(policy, xt, w, &mut best)?;
                 }
             }
         }
@@ -456,14 +464,15 @@ impl<'a> MlpModel<'a> {
             return Err(Error::PolicyOutOfRange);
         }
         let (rows, cols) = (self.policies * self.actions, self.head_inputs());
-        folded.row(0, rows, cols)?;
+        folded.check(rows, cols)?;
         let out = out.get_mut(..self.actions).ok_or(Error::OutputTooShort)?;
-        let (x, zp) = self.trunk_forward(self.trunk_of(policy), obs, scratch)?;
-        for (action, q) in out.iter_mut().enumerate() {
-            let (v, c, e) = folded.row(policy * self.actions + action, rows, cols)?;
-            *q = folded_q(v, c, e, x, zp);
-        }
-        Ok(())
+        let xt = self.trunk_forward(self.trunk_of(policy), obs, scratch)?;
+        let mut q = out.iter_mut();
+        folded.for_each_q(policy * self.actions, self.actions, rows, cols, xt, |_, value| {
+            if let Some(q) = q.next() {
+                *q = value;
+            }
+        })
     }
 
     /// GPI over all policies for `obs` from a folded task.
@@ -475,42 +484,39 @@ impl<'a> MlpModel<'a> {
     ) -> Result<Decision> {
         let (rows, cols) = (self.policies * self.actions, self.head_inputs());
         // Reject an empty or foreign buffer before running the trunk.
-        folded.row(0, rows, cols)?;
+        folded.check(rows, cols)?;
         let mut best = Best::new();
-        let mut offer = |policy: usize, x: &[i8], zp: ZeroPoint<'_>| -> Result<()> {
-            for action in 0..self.actions {
-                let (v, c, e) = folded.row(policy * self.actions + action, rows, cols)?;
-                best.offer(policy as u8, action as u8, folded_q(v, c, e, x, zp));
-            }
-            Ok(())
+        // Row r = policy·A + action, walked with counters: no division, which the link-time
+        // no-panic proof could not show to be by a non-zero A.
+        let mut offer = |first_policy: usize, n_rows: usize, xt: &[i16]| -> Result<()> {
+            let (mut policy, mut action) = (first_policy, 0usize);
+            folded.for_each_q(first_policy * self.actions, n_rows, rows, cols, xt, |_, q| {
+                best.offer(policy as u8, action as u8, q);
+                action += 1;
+                if action == self.actions {
+                    action = 0;
+                    policy += 1;
+                }
+            })
         };
         match self.layout {
             TrunkLayout::Shared => {
-                let (x, zp) = self.trunk_forward(0, obs, scratch)?;
-                for policy in 0..self.policies {
-                    offer(policy, x, zp)?;
-                }
+                let xt = self.trunk_forward(0, obs, scratch)?;
+                offer(0, rows, xt)?;
             }
             TrunkLayout::PerPolicy => {
                 for policy in 0..self.policies {
-                    let (x, zp) = self.trunk_forward(policy, obs, scratch)?;
-                    offer(policy, x, zp)?;
+                    let xt = self.trunk_forward(policy, obs, scratch)?;
+                    offer(policy, self.actions, xt)?;
                 }
             }
         }
         best.get().ok_or(Error::ZeroDimension(Dim::Policies))
     }
 
-    fn offer_heads(
-        &self,
-        policy: usize,
-        x: &[i8],
-        zp: ZeroPoint<'_>,
-        w: &[i16],
-        best: &mut Best,
-    ) -> Result<()> {
+    fn offer_heads(&self, policy: usize, xt: &[i16], w: &[i16], best: &mut Best) -> Result<()> {
         for action in 0..self.actions {
-            let q = self.head_rows(policy, action)?.psi_dot_w(x, zp, w);
+            let q = self.head_rows(policy, action)?.psi_dot_w(xt, w);
             best.offer(policy as u8, action as u8, q);
         }
         Ok(())

@@ -59,8 +59,17 @@ pub fn mlp_arrays(blob: &[u8]) -> Result<MlpArrays<'_>> {
 impl<const V: usize, const R: usize> FoldedTask<V, R> {
     /// Folded row `r` (`policy·A + action`) of a model with `rows × cols` folded weights
     /// ([`Model::folded_len`]): `(v, c, E)`, with `Q = round((Σ_i v_i·(x_i − zp) + c)·2^-E)`
-    /// (see [`crate::fold`]). Errors as the folded decision does on a foreign buffer.
+    /// (see [`crate::fold`]). **`v` is in kernel order**: the weight of input `i` is
+    /// `v[kernel_index(i, cols)]` (groups of four stored as `[v0, v2, v1, v3]`, the order the
+    /// Cortex-M4 kernels unpack int8 weights in). Errors as the folded decision does on a
+    /// foreign buffer.
     pub fn folded_row(&self, r: usize, rows: usize, cols: usize) -> Result<(&[i16], i64, i8)> {
         self.row(r, rows, cols)
     }
+}
+
+/// The position of input `i` of a `cols`-wide folded row in kernel order (see
+/// [`FoldedTask::folded_row`]); it is its own inverse.
+pub const fn kernel_index(i: usize, cols: usize) -> usize {
+    crate::kernel::kernel_index(i, cols)
 }

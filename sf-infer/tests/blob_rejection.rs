@@ -377,5 +377,6 @@ fn scratch_width_is_exact() {
     let obs = [0i16; 4];
     assert!(model.gpi(Input::Observation(&obs), &task, &mut Scratch::<8>::new()).is_ok());
     assert!(model.gpi(Input::Observation(&obs), &task, &mut Scratch::<7>::new()).is_err());
-    assert_eq!(Scratch::<8>::BYTES, 16);
+    // Two int8 ping-pong buffers and one int16 buffer for the centred input.
+    assert_eq!(Scratch::<8>::BYTES, 32);
 }

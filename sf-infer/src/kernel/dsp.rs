@@ -1,0 +1,125 @@
+//! The Cortex-M4 (`thumbv7em`, DSP extension) kernels: `SXTB16` + `SMLAD`, three rows a pass.
+//!
+//! Each kernel checks every length and the alignment it relies on, and returns `None` (the
+//! caller then runs the portable twin) for a shape it does not take: rows whose length is not a
+//! positive multiple of four, or an x̃ buffer that is not 4-byte aligned. The twins in
+//! `super::portable` compute the same wrapping sums; the HIL compares this code with the host's
+//! portable build on every decision.
+//!
+//! Cost per pass of four inputs (instructions): one `LDRD` of x̃ shared by three rows, then per
+//! row one load of weights, two unpacks (int8 only) and two `SMLAD`s, then the loop's `SUBS` +
+//! `BNE`: 18 instructions for 12 MACs (1.5 per MAC) with int8 weights, 14 for 12 (1.17) with
+//! int16 weights.
+#![allow(unsafe_code)]
+
+use super::ROWS;
+use core::arch::asm;
+
+/// Whether `p` is 4-byte aligned (`LDRD` needs it; single `LDR`s do not on ARMv7-M).
+#[inline(always)]
+fn aligned4<T>(p: *const T) -> bool {
+    (p as usize) & 3 == 0
+}
+
+/// Three int8 rows of `cols` (a positive multiple of 4) against x̃ in kernel order.
+#[inline]
+pub(super) fn dot3_i8(w: &[u8], cols: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
+    if cols == 0 || cols % 4 != 0 || w.len() != 3 * cols || xt.len() < cols || !aligned4(xt.as_ptr()) {
+        return None;
+    }
+    let (mut a0, mut a1, mut a2) = (0i32, 0i32, 0i32);
+    // SAFETY: the loop runs `cols / 4` times. Each pass reads 8 bytes of x̃ at `px` (4-byte
+    // aligned, checked above, as `LDRD` needs; `xt` holds at least `cols` i16 = `2·cols`
+    // bytes) and 4 bytes at `p`, `p + cols` and `p + 2·cols` (`w` holds exactly `3·cols`
+    // bytes; these single `LDR`s may be unaligned, which ARMv7-M allows), then advances `px`
+    // by 8 and `p` by 4. So every access stays inside the two slices. The asm writes only its
+    // declared registers and the flags, and touches no stack.
+    unsafe {
+        asm!(
+            "2:",
+            "ldrd {xa}, {xb}, [{px}], #8",
+            "ldr {w}, [{p}, {s}, lsl #1]",
+            "sxtb16 {t}, {w}",
+            "smlad {a2}, {t}, {xa}, {a2}",
+            "sxtb16 {t}, {w}, ror #8",
+            "smlad {a2}, {t}, {xb}, {a2}",
+            "ldr {w}, [{p}, {s}]",
+            "sxtb16 {t}, {w}",
+            "smlad {a1}, {t}, {xa}, {a1}",
+            "sxtb16 {t}, {w}, ror #8",
+            "smlad {a1}, {t}, {xb}, {a1}",
+            "ldr {w}, [{p}], #4",
+            "sxtb16 {t}, {w}",
+            "smlad {a0}, {t}, {xa}, {a0}",
+            "sxtb16 {t}, {w}, ror #8",
+            "smlad {a0}, {t}, {xb}, {a0}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            a0 = inout(reg) a0,
+            a1 = inout(reg) a1,
+            a2 = inout(reg) a2,
+            p = inout(reg) w.as_ptr() => _,
+            px = inout(reg) xt.as_ptr() => _,
+            n = inout(reg) cols / 4 => _,
+            s = in(reg) cols,
+            xa = out(reg) _,
+            xb = out(reg) _,
+            w = out(reg) _,
+            t = out(reg) _,
+            options(nostack, readonly, pure),
+        );
+    }
+    Some([a0, a1, a2])
+}
+
+/// Three int16 rows of `cols` (a positive multiple of 4, rows in kernel order) against x̃.
+#[inline]
+pub(super) fn dot3_i16(v: &[i16], cols: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
+    if cols == 0
+        || cols % 4 != 0
+        || v.len() != 3 * cols
+        || xt.len() < cols
+        || !aligned4(xt.as_ptr())
+        || !aligned4(v.as_ptr())
+    {
+        return None;
+    }
+    let (mut a0, mut a1, mut a2) = (0i32, 0i32, 0i32);
+    // SAFETY: the loop runs `cols / 4` times. Each pass reads 8 bytes at `px` and at each of
+    // the three row pointers `p0 = v`, `p1 = v + cols`, `p2 = v + 2·cols` (in i16 elements),
+    // all 4-byte aligned (`v` and `xt` checked above; `2·cols` bytes is a multiple of 8), as
+    // `LDRD` needs, then advances each by 8 bytes. `v` holds exactly `3·cols` and `xt` at least
+    // `cols` i16, so every access stays inside them. The asm writes only its declared
+    // registers and the flags, and touches no stack.
+    unsafe {
+        asm!(
+            "2:",
+            "ldrd {xa}, {xb}, [{px}], #8",
+            "ldrd {va}, {vb}, [{p0}], #8",
+            "smlad {a0}, {va}, {xa}, {a0}",
+            "smlad {a0}, {vb}, {xb}, {a0}",
+            "ldrd {va}, {vb}, [{p1}], #8",
+            "smlad {a1}, {va}, {xa}, {a1}",
+            "smlad {a1}, {vb}, {xb}, {a1}",
+            "ldrd {va}, {vb}, [{p2}], #8",
+            "smlad {a2}, {va}, {xa}, {a2}",
+            "smlad {a2}, {vb}, {xb}, {a2}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            a0 = inout(reg) a0,
+            a1 = inout(reg) a1,
+            a2 = inout(reg) a2,
+            p0 = inout(reg) v.as_ptr() => _,
+            p1 = inout(reg) v.as_ptr().wrapping_add(cols) => _,
+            p2 = inout(reg) v.as_ptr().wrapping_add(2 * cols) => _,
+            px = inout(reg) xt.as_ptr() => _,
+            n = inout(reg) cols / 4 => _,
+            xa = out(reg) _,
+            xb = out(reg) _,
+            va = out(reg) _,
+            vb = out(reg) _,
+            options(nostack, readonly, pure),
+        );
+    }
+    Some([a0, a1, a2])
+}

@@ -1,0 +1,87 @@
+//! The portable kernels: plain Rust, the host's reference and the twin of the `dsp` assembly.
+//!
+//! Sums wrap (`wrapping_add`), exactly like `SMLAD`'s 32-bit accumulator, so the two agree on
+//! every input, not only on those within the documented bounds.
+
+use super::ROWS;
+
+/// One group of four: int8 weights in blob order, x̃ in kernel order (`[x̃0, x̃2, x̃1, x̃3]`).
+#[inline(always)]
+fn group_i8(w: &[u8], x: &[i16]) -> i32 {
+    match (w, x) {
+        ([w0, w1, w2, w3], [x0, x2, x1, x3]) => {
+            let p = |w: u8, x: i16| i32::from(w as i8) * i32::from(x);
+            p(*w0, *x0).wrapping_add(p(*w1, *x1)).wrapping_add(p(*w2, *x2)).wrapping_add(p(*w3, *x3))
+        }
+        _ => 0,
+    }
+}
+
+/// One group of four int16 weights and x̃, both in kernel order.
+#[inline(always)]
+fn group_i16(v: &[i16], x: &[i16]) -> i32 {
+    v.iter().zip(x).fold(0i32, |acc, (&v, &x)| acc.wrapping_add(i32::from(v) * i32::from(x)))
+}
+
+/// The tail after the last full group: both in order.
+#[inline(always)]
+fn tail_i8(w: &[u8], x: &[i16]) -> i32 {
+    w.iter().zip(x).fold(0i32, |acc, (&w, &x)| acc.wrapping_add(i32::from(w as i8) * i32::from(x)))
+}
+
+/// Three consecutive `cols`-long rows of `w`, or `None`.
+#[inline(always)]
+fn rows3<T>(w: &[T], cols: usize) -> Option<(&[T], &[T], &[T])> {
+    Some((w.get(..cols)?, w.get(cols..2 * cols)?, w.get(2 * cols..3 * cols)?))
+}
+
+/// See [`super::dot3_i8`].
+#[inline]
+pub(super) fn dot3_i8(w: &[u8], cols: usize, xt: &[i16]) -> [i32; ROWS] {
+    let (Some((r0, r1, r2)), Some(x)) = (rows3(w, cols), xt.get(..cols)) else {
+        return [0; ROWS];
+    };
+    let (mut a0, mut a1, mut a2) = (0i32, 0i32, 0i32);
+    let (g0, g1, g2, gx) = (r0.chunks_exact(4), r1.chunks_exact(4), r2.chunks_exact(4), x.chunks_exact(4));
+    let tails = (g0.remainder(), g1.remainder(), g2.remainder(), gx.remainder());
+    for (((w0, w1), w2), x) in g0.zip(g1).zip(g2).zip(gx) {
+        a0 = a0.wrapping_add(group_i8(w0, x));
+        a1 = a1.wrapping_add(group_i8(w1, x));
+        a2 = a2.wrapping_add(group_i8(w2, x));
+    }
+    [
+        a0.wrapping_add(tail_i8(tails.0, tails.3)),
+        a1.wrapping_add(tail_i8(tails.1, tails.3)),
+        a2.wrapping_add(tail_i8(tails.2, tails.3)),
+    ]
+}
+
+/// See [`super::dot1_i8`].
+#[inline]
+pub(super) fn dot1_i8(w: &[u8], xt: &[i16]) -> i32 {
+    let (gw, gx) = (w.chunks_exact(4), xt.chunks_exact(4));
+    let tail = tail_i8(gw.remainder(), gx.remainder());
+    gw.zip(gx).fold(tail, |acc, (w, x)| acc.wrapping_add(group_i8(w, x)))
+}
+
+/// See [`super::dot3_i16`].
+#[inline]
+pub(super) fn dot3_i16(v: &[i16], cols: usize, xt: &[i16]) -> [i32; ROWS] {
+    let (Some((r0, r1, r2)), Some(x)) = (rows3(v, cols), xt.get(..cols)) else {
+        return [0; ROWS];
+    };
+    let (mut a0, mut a1, mut a2) = (0i32, 0i32, 0i32);
+    for (((&v0, &v1), &v2), &x) in r0.iter().zip(r1).zip(r2).zip(x) {
+        let x = i32::from(x);
+        a0 = a0.wrapping_add(i32::from(v0) * x);
+        a1 = a1.wrapping_add(i32::from(v1) * x);
+        a2 = a2.wrapping_add(i32::from(v2) * x);
+    }
+    [a0, a1, a2]
+}
+
+/// See [`super::dot1_i16`].
+#[inline]
+pub(super) fn dot1_i16(v: &[i16], xt: &[i16]) -> i32 {
+    group_i16(v, xt)
+}
