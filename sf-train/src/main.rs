@@ -89,7 +89,19 @@ fn render_error(e: &anyhow::Error) -> String {
     msg
 }
 
+/// Rust ignores SIGPIPE, so writing to a closed pipe (`sf-train … | head`) makes `println!`
+/// panic; with the default action the process ends quietly, as other command-line tools do.
+fn default_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: called first in `main`, before any other thread exists; SIG_DFL is a valid
+    // disposition for SIGPIPE.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
+    default_sigpipe();
     let result = match Cli::parse().command {
         Command::Demo { out, board, episodes, no_install } => {
             commands::demo(&out, board, episodes, no_install)

@@ -249,3 +249,19 @@ fn the_demo_names_what_to_install_before_doing_anything() {
     assert!(o.stdout.is_empty() && !dir.join("o").exists(), "nothing done or written before the check");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_closed_pipe_ends_the_output_quietly() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sf-train"))
+        .args(["reacher", "rollout", "--steps", "100"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader is gone before the first line is written (as with `| head` once it has
+    // read enough): every write meets a closed pipe.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{err}");
+}
