@@ -62,23 +62,32 @@ impl<'a> Dense<'a> {
     /// ([`crate::kernel`]). Rows run three at a time through [`kernel::dot3_i8`].
     #[inline]
     fn for_each_acc(&self, xt: &[i16], mut f: impl FnMut(i32, i32, i8)) {
-        let cols = self.cols.max(1);
-        let mut params = self
-            .bias
-            .chunks_exact(4)
-            .zip(self.multiplier.chunks_exact(4).zip(self.shift))
-            .map(|(b, (m, &s))| (le_i32(b), le_i32(m), s as i8));
-        let blocks = self.weights.chunks_exact(kernel::ROWS * cols);
-        let rest = blocks.remainder();
-        for block in blocks {
-            for acc in kernel::dot3_i8(block, cols, xt) {
-                let Some((b, m, s)) = params.next() else { return };
-                f(acc.saturating_add(b), m, s);
+        // Index loops rather than iterator adaptors: at the firmware's opt-level "s" LLVM left
+        // `Zip::new` and `Map::next` out of line, a call per row on the Cortex-M0.
+        let cols = self.cols;
+        let rows = self.shift.len();
+        let mut r = 0;
+        while r < rows {
+            // Three rows a pass, then the one or two left one at a time; one call site of
+            // `f`, so it stays inline.
+            let n = if r + kernel::ROWS <= rows { kernel::ROWS } else { 1 };
+            let Some(block) = self.weights.get(r * cols..(r + n) * cols) else { return };
+            let acc = if n == kernel::ROWS {
+                kernel::dot3_i8(block, cols, xt)
+            } else {
+                [kernel::dot1_i8(block, xt), 0, 0]
+            };
+            for (k, &a) in acc.iter().take(n).enumerate() {
+                let i = r + k;
+                if let (Some(b), Some(m), Some(&s)) = (
+                    self.bias.get(4 * i..4 * i + 4),
+                    self.multiplier.get(4 * i..4 * i + 4),
+                    self.shift.get(i),
+                ) {
+                    f(a.saturating_add(le_i32(b)), le_i32(m), s as i8);
+                }
             }
-        }
-        for row in rest.chunks_exact(cols) {
-            let Some((b, m, s)) = params.next() else { return };
-            f(kernel::dot1_i8(row, xt).saturating_add(b), m, s);
+            r += n;
         }
     }
 

@@ -198,22 +198,23 @@ impl<const V: usize, const R: usize> FoldedTask<V, R> {
         let v = self.v.0.get(first * cols..end * cols).ok_or(Error::FoldMismatch)?;
         let bias = self.bias.get(first..end).ok_or(Error::FoldMismatch)?;
         let exp = self.exp.get(first..end).ok_or(Error::FoldMismatch)?;
-        let mut params = bias.iter().zip(exp).enumerate().map(|(i, (&c, &e))| (first + i, c, e));
-        let mut emit = |acc: i32| {
-            if let Some((r, c, e)) = params.next() {
-                f(r, shift_round_i64(i64::from(acc).saturating_add(c), -i32::from(e)));
+        // Index loops rather than iterator adaptors, as in `Dense`: they stay inline at
+        // opt-level "s".
+        let mut i = 0;
+        while i < n {
+            let k = if i + ROWS <= n { ROWS } else { 1 };
+            let Some(block) = v.get(i * cols..(i + k) * cols) else { break };
+            let acc = if k == ROWS {
+                kernel::dot3_i16(block, cols, xt)
+            } else {
+                [kernel::dot1_i16(block, xt), 0, 0]
+            };
+            for (j, &a) in acc.iter().take(k).enumerate() {
+                if let (Some(&c), Some(&e)) = (bias.get(i + j), exp.get(i + j)) {
+                    f(first + i + j, shift_round_i64(i64::from(a).saturating_add(c), -i32::from(e)));
+                }
             }
-        };
-        let width = cols.max(1);
-        let blocks = v.chunks_exact(ROWS * width);
-        let rest = blocks.remainder();
-        for block in blocks {
-            for acc in kernel::dot3_i16(block, width, xt) {
-                emit(acc);
-            }
-        }
-        for row in rest.chunks_exact(width) {
-            emit(kernel::dot1_i16(row, xt));
+            i += k;
         }
         Ok(())
     }
@@ -271,15 +272,17 @@ fn fold_row_fast(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> Option<(i64, i8)
         d += 1;
     }
     let (hi, lo) = (hi.get(..d).unwrap_or(&[]), lo.get(..d).unwrap_or(&[]));
-    let stride = cols.max(1);
     // X'_i: |W·hi| ≤ 2^22 and |W·lo| < 2^23, 32 terms at most: both sums are exact in i32.
+    // An index walk down the column (`step_by` divides to size itself, a library call on the
+    // Cortex-M0, and stayed out of line at opt-level "s").
     let column = |i: usize| -> i64 {
-        let weights = head.weights.get(i..).unwrap_or(&[]).iter().step_by(stride);
         let (mut ah, mut al) = (0i32, 0i32);
-        for ((&wt, &h), &l) in weights.zip(hi).zip(lo) {
-            let wv = i32::from(wt as i8);
+        let mut at = i;
+        for (&h, &l) in hi.iter().zip(lo) {
+            let wv = i32::from(head.weights.get(at).map_or(0, |&b| b as i8));
             ah += wv * h;
             al += wv * l;
+            at += cols;
         }
         (i64::from(ah) << 16) + i64::from(al)
     };

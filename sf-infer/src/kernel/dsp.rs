@@ -21,18 +21,25 @@ fn aligned4<T>(p: *const T) -> bool {
     (p as usize) & 3 == 0
 }
 
-/// Three int8 rows of `cols` (a positive multiple of 4) against x̃ in kernel order.
+/// The first `full` inputs (a positive multiple of 4, at most `cols`) of three int8 rows of
+/// `cols` against x̃ in kernel order.
 #[inline]
-pub(super) fn dot3_i8(w: &[u8], cols: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
-    if cols == 0 || cols % 4 != 0 || w.len() != 3 * cols || xt.len() < cols || !aligned4(xt.as_ptr()) {
+pub(super) fn dot3_i8(w: &[u8], cols: usize, full: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
+    if full == 0
+        || full % 4 != 0
+        || full > cols
+        || w.len() != 3 * cols
+        || xt.len() < full
+        || !aligned4(xt.as_ptr())
+    {
         return None;
     }
     let (mut a0, mut a1, mut a2) = (0i32, 0i32, 0i32);
-    // SAFETY: the loop runs `cols / 4` times. Each pass reads 8 bytes of x̃ at `px` (4-byte
-    // aligned, checked above, as `LDRD` needs; `xt` holds at least `cols` i16 = `2·cols`
-    // bytes) and 4 bytes at `p`, `p + cols` and `p + 2·cols` (`w` holds exactly `3·cols`
-    // bytes; these single `LDR`s may be unaligned, which ARMv7-M allows), then advances `px`
-    // by 8 and `p` by 4. So every access stays inside the two slices. The asm writes only its
+    // SAFETY: the loop runs `full / 4 ≥ 1` times. Pass g reads 8 bytes of x̃ at
+    // `px = xt + 8g` bytes (4-byte aligned, checked above, as `LDRD` needs; `xt` holds at
+    // least `full` i16) and 4 bytes at `p`, `p + cols` and `p + 2·cols` with `p = w + 4g`
+    // (`w` holds exactly `3·cols` bytes and `4g + 4 ≤ full ≤ cols`; these single `LDR`s may be
+    // unaligned, which ARMv7-M allows). So every access stays inside the two slices. The asm writes only its
     // declared registers and the flags, and touches no stack.
     unsafe {
         asm!(
@@ -60,7 +67,7 @@ pub(super) fn dot3_i8(w: &[u8], cols: usize, xt: &[i16]) -> Option<[i32; ROWS]> 
             a2 = inout(reg) a2,
             p = inout(reg) w.as_ptr() => _,
             px = inout(reg) xt.as_ptr() => _,
-            n = inout(reg) cols / 4 => _,
+            n = inout(reg) full / 4 => _,
             s = in(reg) cols,
             xa = out(reg) _,
             xb = out(reg) _,
@@ -72,24 +79,27 @@ pub(super) fn dot3_i8(w: &[u8], cols: usize, xt: &[i16]) -> Option<[i32; ROWS]> 
     Some([a0, a1, a2])
 }
 
-/// Three int16 rows of `cols` (a positive multiple of 4, rows in kernel order) against x̃.
+/// The first `full` inputs (a positive multiple of 4, at most `cols`, which is even) of three
+/// int16 rows of `cols` (in kernel order) against x̃.
 #[inline]
-pub(super) fn dot3_i16(v: &[i16], cols: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
-    if cols == 0
-        || cols % 4 != 0
+pub(super) fn dot3_i16(v: &[i16], cols: usize, full: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
+    if full == 0
+        || full % 4 != 0
+        || full > cols
+        || cols % 2 != 0
         || v.len() != 3 * cols
-        || xt.len() < cols
+        || xt.len() < full
         || !aligned4(xt.as_ptr())
         || !aligned4(v.as_ptr())
     {
         return None;
     }
     let (mut a0, mut a1, mut a2) = (0i32, 0i32, 0i32);
-    // SAFETY: the loop runs `cols / 4` times. Each pass reads 8 bytes at `px` and at each of
-    // the three row pointers `p0 = v`, `p1 = v + cols`, `p2 = v + 2·cols` (in i16 elements),
-    // all 4-byte aligned (`v` and `xt` checked above; `2·cols` bytes is a multiple of 8), as
-    // `LDRD` needs, then advances each by 8 bytes. `v` holds exactly `3·cols` and `xt` at least
-    // `cols` i16, so every access stays inside them. The asm writes only its declared
+    // SAFETY: the loop runs `full / 4 ≥ 1` times. Pass g reads 8 bytes at `px = xt + 4g` and
+    // at each of the three row pointers `v + 4g`, `v + cols + 4g`, `v + 2·cols + 4g` (in i16
+    // elements), all 4-byte aligned as `LDRD` needs (`v` and `xt` checked above, and `cols` is
+    // even). `4g + 4 ≤ full ≤ cols`, `v` holds exactly `3·cols` and `xt` at least `full` i16, so
+    // every access stays inside them. The asm writes only its declared
     // registers and the flags, and touches no stack.
     unsafe {
         asm!(
@@ -113,7 +123,7 @@ pub(super) fn dot3_i16(v: &[i16], cols: usize, xt: &[i16]) -> Option<[i32; ROWS]
             p1 = inout(reg) v.as_ptr().wrapping_add(cols) => _,
             p2 = inout(reg) v.as_ptr().wrapping_add(2 * cols) => _,
             px = inout(reg) xt.as_ptr() => _,
-            n = inout(reg) cols / 4 => _,
+            n = inout(reg) full / 4 => _,
             xa = out(reg) _,
             xb = out(reg) _,
             va = out(reg) _,

@@ -19,16 +19,19 @@
 //! [`crate::fold`] no partial sum leaves `i32`, and where an intermediate would, wrapping
 //! arithmetic still lands on the exact final sum.
 //!
-//! On `thumbv7em` (build script cfg `sf_dsp`), rows of a multiple of four inputs run the
-//! `SXTB16`/`SMLAD` assembly of `dsp`; everything else, and every host build, runs the
-//! portable twin of `portable`, which the tests compare with an independent reference and the
-//! HIL ties to the assembly bit for bit.
+//! Rows of a multiple of four inputs run assembly on two cores: on `thumbv7em` (build script
+//! cfg `sf_dsp`) the `SXTB16`/`SMLAD` loops of `dsp`, on `thumbv6m` (cfg `sf_v6m`) the
+//! `LDRSB`/`MULS` loops of `v6m`. Everything else (`thumbv7m`, other shapes, every host
+//! build) runs the portable twin of `portable`, which the tests compare with an independent
+//! reference and the HIL ties to the assembly bit for bit.
 
 use crate::dense::ZeroPoint;
 
 #[cfg(sf_dsp)]
 mod dsp;
 mod portable;
+#[cfg(sf_v6m)]
+mod v6m;
 
 /// Rows per pass of the multi-row kernels.
 pub(crate) const ROWS: usize = 3;
@@ -85,8 +88,8 @@ fn center_with(x: &[i8], mut zp: impl Iterator<Item = u8>, out: &mut [i16]) {
 // instructions against a pass of hundreds.
 #[inline(never)]
 pub(crate) fn dot3_i8(w: &[u8], cols: usize, xt: &[i16]) -> [i32; ROWS] {
-    #[cfg(sf_dsp)]
-    if let Some(acc) = dsp::dot3_i8(w, cols, xt) {
+    #[cfg(any(sf_dsp, sf_v6m))]
+    if let Some(acc) = asm_dot3_i8(w, cols, xt) {
         return acc;
     }
     portable::dot3_i8(w, cols, xt)
@@ -106,8 +109,8 @@ pub(crate) fn dot1_i8(w: &[u8], xt: &[i16]) -> i32 {
 // instructions against a pass of hundreds.
 #[inline(never)]
 pub(crate) fn dot3_i16(v: &[i16], cols: usize, xt: &[i16]) -> [i32; ROWS] {
-    #[cfg(sf_dsp)]
-    if let Some(acc) = dsp::dot3_i16(v, cols, xt) {
+    #[cfg(any(sf_dsp, sf_v6m))]
+    if let Some(acc) = asm_dot3_i16(v, cols, xt) {
         return acc;
     }
     portable::dot3_i16(v, cols, xt)
@@ -119,6 +122,48 @@ pub(crate) fn dot3_i16(v: &[i16], cols: usize, xt: &[i16]) -> [i32; ROWS] {
 #[inline(never)]
 pub(crate) fn dot1_i16(v: &[i16], xt: &[i16]) -> i32 {
     portable::dot1_i16(v, xt)
+}
+
+/// The assembly kernel of this core on the full groups of four, the portable tail on the rest
+/// (the first layer of the reacher has six inputs). `None` for fewer than four inputs or
+/// lengths that do not match.
+#[cfg(any(sf_dsp, sf_v6m))]
+#[inline(always)]
+fn asm_dot3_i8(w: &[u8], cols: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
+    #[cfg(sf_dsp)]
+    use dsp as core_kernels;
+    #[cfg(sf_v6m)]
+    use v6m as core_kernels;
+    let full = cols - cols % 4;
+    let mut acc = core_kernels::dot3_i8(w, cols, full, xt)?;
+    if full < cols {
+        let x = xt.get(full..cols)?;
+        for (k, a) in acc.iter_mut().enumerate() {
+            let tail = w.get(k * cols + full..(k + 1) * cols)?;
+            *a = a.wrapping_add(portable::dot1_i8(tail, x));
+        }
+    }
+    Some(acc)
+}
+
+/// [`asm_dot3_i8`] for int16 rows.
+#[cfg(any(sf_dsp, sf_v6m))]
+#[inline(always)]
+fn asm_dot3_i16(v: &[i16], cols: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
+    #[cfg(sf_dsp)]
+    use dsp as core_kernels;
+    #[cfg(sf_v6m)]
+    use v6m as core_kernels;
+    let full = cols - cols % 4;
+    let mut acc = core_kernels::dot3_i16(v, cols, full, xt)?;
+    if full < cols {
+        let x = xt.get(full..cols)?;
+        for (k, a) in acc.iter_mut().enumerate() {
+            let tail = v.get(k * cols + full..(k + 1) * cols)?;
+            *a = a.wrapping_add(portable::dot1_i16(tail, x));
+        }
+    }
+    Some(acc)
 }
 
 #[cfg(test)]

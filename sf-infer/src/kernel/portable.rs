@@ -57,7 +57,7 @@ pub(super) fn dot3_i8(w: &[u8], cols: usize, xt: &[i16]) -> [i32; ROWS] {
 }
 
 /// See [`super::dot1_i8`].
-#[inline]
+#[inline(always)]
 pub(super) fn dot1_i8(w: &[u8], xt: &[i16]) -> i32 {
     let (gw, gx) = (w.chunks_exact(4), xt.chunks_exact(4));
     let tail = tail_i8(gw.remainder(), gx.remainder());
@@ -81,7 +81,7 @@ pub(super) fn dot3_i16(v: &[i16], cols: usize, xt: &[i16]) -> [i32; ROWS] {
 }
 
 /// See [`super::dot1_i16`].
-#[inline]
+#[inline(always)]
 pub(super) fn dot1_i16(v: &[i16], xt: &[i16]) -> i32 {
     group_i16(v, xt)
 }
