@@ -61,7 +61,7 @@ pub fn saturating_rounding_doubling_high_mul(a: i32, b: i32) -> i32 {
 ///
 /// `exponent` is clamped to `0..=31` (documented; blobs never hold a larger one).
 /// Error: `|result − x / 2^exponent| ≤ ½`.
-#[inline]
+#[inline(always)]
 pub fn rounding_divide_by_pot(x: i32, exponent: u32) -> i32 {
     // All in i32: `mask < 2^31`, and `x & mask` keeps the same low bits as the reference's
     // sign-extended i64 would.
@@ -80,7 +80,7 @@ pub fn rounding_divide_by_pot(x: i32, exponent: u32) -> i32 {
 /// Error bound, with `R = max(−shift, 0)`: the high multiply errs by at most ½ in units of
 /// `2^R` output LSBs and the rounding shift by at most ½ LSB, so
 /// `|result − x·M| ≤ ½ + 2^-(R+1) ≤ 1` LSB, where `M = multiplier · 2^(shift − 31)`.
-#[inline]
+#[inline(always)]
 pub fn multiply_by_quantized_multiplier(x: i32, multiplier: i32, shift: i8) -> i32 {
     if shift <= 0 && multiplier > 0 {
         // The case every layer of a valid blob takes (multiplier in [2^30, 2^31), M < 1), in
@@ -88,9 +88,17 @@ pub fn multiply_by_quantized_multiplier(x: i32, multiplier: i32, shift: i8) -> i
         // nudge-then-truncate for every product but MIN·MIN, which a positive multiplier rules
         // out (for a·b < 0 both round a tie toward +∞ and all else to nearest). So this is
         // bit-exact with TFLite and with CMSIS-NN's `arm_nn_doubling_high_mult_no_sat`.
+        // Inline, since it runs once per output row; the general case stays out of line.
         let high = ((mul_wide(x, multiplier) + (1 << 30)) >> 31) as i32;
         return rounding_divide_by_pot(high, u32::from(shift.unsigned_abs()));
     }
+    multiply_by_quantized_multiplier_general(x, multiplier, shift)
+}
+
+/// [`multiply_by_quantized_multiplier`] for a left shift or a non-positive multiplier: the
+/// reference's steps as they are.
+#[inline(never)]
+fn multiply_by_quantized_multiplier_general(x: i32, multiplier: i32, shift: i8) -> i32 {
     let shift = shift.clamp(-31, 31);
     let left = u32::from(shift.max(0).unsigned_abs());
     let right = u32::from(shift.min(0).unsigned_abs());
