@@ -52,6 +52,9 @@ step "firmware-example: clippy and build for each board (the HIL tests above ran
     cargo clippy --release --target thumbv6m-none-eabi --no-default-features --features board-microbit -- -D warnings
 )
 
+step "kernels: the shipped firmware runs the assembly kernels (disassembly check)"
+./scripts/check-kernels.sh
+
 step "no-panic proof: a probe calling sf-infer's whole public API must link without a panic handler"
 ./scripts/no-panic.sh
 
