@@ -77,15 +77,18 @@ impl<'a> Dense<'a> {
             } else {
                 [kernel::dot1_i8(block, xt), 0, 0]
             };
-            for (k, &a) in acc.iter().take(n).enumerate() {
-                let i = r + k;
-                if let (Some(b), Some(m), Some(&s)) = (
-                    self.bias.get(4 * i..4 * i + 4),
-                    self.multiplier.get(4 * i..4 * i + 4),
-                    self.shift.get(i),
-                ) {
-                    f(a.saturating_add(le_i32(b)), le_i32(m), s as i8);
-                }
+            // One bounds check per block for the rows' requantization parameters.
+            let (Some(bias), Some(mult), Some(shift)) = (
+                self.bias.get(4 * r..4 * (r + n)),
+                self.multiplier.get(4 * r..4 * (r + n)),
+                self.shift.get(r..r + n),
+            ) else {
+                return;
+            };
+            for (((&a, b), m), &s) in
+                acc.iter().zip(bias.chunks_exact(4)).zip(mult.chunks_exact(4)).zip(shift)
+            {
+                f(a.saturating_add(le_i32(b)), le_i32(m), s as i8);
             }
             r += n;
         }
