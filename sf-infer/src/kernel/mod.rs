@@ -135,15 +135,13 @@ fn asm_dot3_i8(w: &[u8], cols: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
     #[cfg(sf_v6m)]
     use v6m as core_kernels;
     let full = cols - cols % 4;
-    let mut acc = core_kernels::dot3_i8(w, cols, full, xt)?;
-    if full < cols {
-        let x = xt.get(full..cols)?;
-        for (k, a) in acc.iter_mut().enumerate() {
-            let tail = w.get(k * cols + full..(k + 1) * cols)?;
-            *a = a.wrapping_add(portable::dot1_i8(tail, x));
-        }
+    let [a0, a1, a2] = core_kernels::dot3_i8(w, cols, full, xt)?;
+    if full == cols {
+        return Some([a0, a1, a2]);
     }
-    Some(acc)
+    let x = xt.get(full..cols)?;
+    let tail = |k: usize| Some(portable::tail_i8(w.get(k * cols + full..(k + 1) * cols)?, x));
+    Some([a0.wrapping_add(tail(0)?), a1.wrapping_add(tail(1)?), a2.wrapping_add(tail(2)?)])
 }
 
 /// [`asm_dot3_i8`] for int16 rows.

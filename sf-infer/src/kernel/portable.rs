@@ -23,10 +23,18 @@ fn group_i16(v: &[i16], x: &[i16]) -> i32 {
     v.iter().zip(x).fold(0i32, |acc, (&v, &x)| acc.wrapping_add(i32::from(v) * i32::from(x)))
 }
 
-/// The tail after the last full group: both in order.
+/// The tail after the last full group (fewer than four, both in order), as straight-line code
+/// per length: a loop here cost the reacher's six-input first layer ~80 instructions a block on
+/// the Cortex-M4, more than the assembly pass over its first four inputs.
 #[inline(always)]
-fn tail_i8(w: &[u8], x: &[i16]) -> i32 {
-    w.iter().zip(x).fold(0i32, |acc, (&w, &x)| acc.wrapping_add(i32::from(w as i8) * i32::from(x)))
+pub(super) fn tail_i8(w: &[u8], x: &[i16]) -> i32 {
+    let p = |w: u8, x: i16| i32::from(w as i8) * i32::from(x);
+    match (w, x) {
+        ([w0], [x0, ..]) => p(*w0, *x0),
+        ([w0, w1], [x0, x1, ..]) => p(*w0, *x0).wrapping_add(p(*w1, *x1)),
+        ([w0, w1, w2], [x0, x1, x2, ..]) => p(*w0, *x0).wrapping_add(p(*w1, *x1)).wrapping_add(p(*w2, *x2)),
+        _ => w.iter().zip(x).fold(0i32, |acc, (&w, &x)| acc.wrapping_add(p(w, x))),
+    }
 }
 
 /// Three consecutive `cols`-long rows of `w`, or `None`.
