@@ -100,6 +100,15 @@ pub(crate) fn dot3_i8(w: &[u8], cols: usize, xt: &[i16]) -> [i32; ROWS] {
 // instructions against a pass of hundreds.
 #[inline(never)]
 pub(crate) fn dot1_i8(w: &[u8], xt: &[i16]) -> i32 {
+    #[cfg(sf_dsp)]
+    {
+        let full = w.len() - w.len() % 4;
+        if let (Some(a), Some(tw), Some(tx)) =
+            (dsp::dot1_i8(w, full, xt), w.get(full..), xt.get(full..w.len()))
+        {
+            return a.wrapping_add(portable::tail_i8(tw, tx));
+        }
+    }
     portable::dot1_i8(w, xt)
 }
 

@@ -19,99 +19,63 @@
 use super::ROWS;
 use core::arch::asm;
 
-/// The first `full` inputs (a positive multiple of 4, at most `cols`) of three int8 rows of
-/// `cols` against x̃ in kernel order.
-#[inline]
-pub(super) fn dot3_i8(w: &[u8], cols: usize, full: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
-    if full == 0 || full % 4 != 0 || full > cols || w.len() != 3 * cols || xt.len() < full {
-        return None;
-    }
-    let (a0, a1, a2): (i32, i32, i32);
-    // SAFETY: the loop runs `full / 4 ≥ 1` times, until `px` reaches `end = xt + full`. Pass g
-    // reads four i16 at `px + 0, 2, 4, 6` bytes with `px = xt + 8g` bytes (`xt` is an
-    // `&[i16]`, so 2-byte aligned as `LDRH` needs, and holds at least `full` of them) and,
-    // for k = 0..4, one byte at `q + k`, `q + k + cols` and `q + k + 2·cols` with `q = w + 4g`
-    // (`w` holds exactly `3·cols` bytes and `4g + 4 ≤ full ≤ cols`). So every access
-    // stays inside the two slices. The asm writes only its declared registers and the
-    // flags, and touches no stack.
-    unsafe {
+/// One input of a three-row pass: x̃ from byte offset `$x` of `px`, the three rows' weights
+/// at `q`, `q + c` and `q + c2` (row 0 by an immediate-offset load `$ld` and a sign extension
+/// `$ext`, rows 1 and 2 by the register-offset signed load `$lds`), each multiplied into its
+/// accumulator (`r8`, `r10`, `r11`); then `q` steps to the next input by `$step` bytes.
+macro_rules! input {
+    ($x:literal, $ld:literal, $ext:literal, $lds:literal, $step:literal) => {
+        concat!(
+            "ldrh {x}, [{px}, #",
+            $x,
+            "]\n",
+            "sxth {x}, {x}\n",
+            $ld,
+            " {w}, [{q}, #0]\n",
+            $ext,
+            " {w}, {w}\n",
+            "muls {w}, {x}, {w}\n",
+            "add r8, {w}\n",
+            $lds,
+            " {w}, [{q}, {c}]\n",
+            "muls {w}, {x}, {w}\n",
+            "add r10, {w}\n",
+            $lds,
+            " {w}, [{q}, {c2}]\n",
+            "muls {w}, {x}, {w}\n",
+            "add r11, {w}\n",
+            "adds {q}, #",
+            $step,
+            "\n",
+        )
+    };
+}
+
+/// The three-row loop: the accumulators and the end of x̃ live in high registers, which
+/// Thumb-1 asm can only take as clobbers, so they are set up from the low registers and the sums
+/// read back into low ones at the end. `$inputs` are the four [`input!`] steps of one pass.
+macro_rules! three_rows {
+    ($w:expr, $xt:expr, $c:expr, $c2:expr, $full:expr, $($inputs:expr),+) => {{
+        let (a0, a1, a2): (i32, i32, i32);
         asm!(
-            // The accumulators and the end of x̃ live in high registers, which Thumb-1 asm
-            // can only take as clobbers: set them up from the low registers, and read the
-            // sums back into low ones at the end.
             "mov r12, {x}",
             "movs {w}, #0",
             "mov r8, {w}",
             "mov r10, {w}",
             "mov r11, {w}",
             "2:",
-            // input 0: x̃ at kernel position 0
-            "ldrh {x}, [{px}, #0]",
-            "sxth {x}, {x}",
-            "ldrb {w}, [{q}, #0]",
-            "sxtb {w}, {w}",
-            "muls {w}, {x}, {w}",
-            "add r8, {w}",
-            "ldrsb {w}, [{q}, {c}]",
-            "muls {w}, {x}, {w}",
-            "add r10, {w}",
-            "ldrsb {w}, [{q}, {c2}]",
-            "muls {w}, {x}, {w}",
-            "add r11, {w}",
-            "adds {q}, #1",
-            // input 1: kernel position 2
-            "ldrh {x}, [{px}, #4]",
-            "sxth {x}, {x}",
-            "ldrb {w}, [{q}, #0]",
-            "sxtb {w}, {w}",
-            "muls {w}, {x}, {w}",
-            "add r8, {w}",
-            "ldrsb {w}, [{q}, {c}]",
-            "muls {w}, {x}, {w}",
-            "add r10, {w}",
-            "ldrsb {w}, [{q}, {c2}]",
-            "muls {w}, {x}, {w}",
-            "add r11, {w}",
-            "adds {q}, #1",
-            // input 2: kernel position 1
-            "ldrh {x}, [{px}, #2]",
-            "sxth {x}, {x}",
-            "ldrb {w}, [{q}, #0]",
-            "sxtb {w}, {w}",
-            "muls {w}, {x}, {w}",
-            "add r8, {w}",
-            "ldrsb {w}, [{q}, {c}]",
-            "muls {w}, {x}, {w}",
-            "add r10, {w}",
-            "ldrsb {w}, [{q}, {c2}]",
-            "muls {w}, {x}, {w}",
-            "add r11, {w}",
-            "adds {q}, #1",
-            // input 3: kernel position 3
-            "ldrh {x}, [{px}, #6]",
-            "sxth {x}, {x}",
-            "ldrb {w}, [{q}, #0]",
-            "sxtb {w}, {w}",
-            "muls {w}, {x}, {w}",
-            "add r8, {w}",
-            "ldrsb {w}, [{q}, {c}]",
-            "muls {w}, {x}, {w}",
-            "add r10, {w}",
-            "ldrsb {w}, [{q}, {c2}]",
-            "muls {w}, {x}, {w}",
-            "add r11, {w}",
-            "adds {q}, #1",
+            $($inputs,)+
             "adds {px}, #8",
             "cmp {px}, r12",
             "bne 2b",
             "mov {x}, r8",
             "mov {w}, r10",
             "mov {c}, r11",
-            q = inout(reg) w.as_ptr() => _,
-            px = inout(reg) xt.as_ptr() => _,
-            c = inout(reg) cols => a2,
-            c2 = in(reg) 2 * cols,
-            x = inout(reg) xt.as_ptr().wrapping_add(full) => a0,
+            q = inout(reg) $w => _,
+            px = inout(reg) $xt.as_ptr() => _,
+            c = inout(reg) $c => a2,
+            c2 = in(reg) $c2,
+            x = inout(reg) $xt.as_ptr().wrapping_add($full) => a0,
             w = out(reg) a1,
             out("r8") _,
             out("r10") _,
@@ -119,18 +83,48 @@ pub(super) fn dot3_i8(w: &[u8], cols: usize, full: usize, xt: &[i16]) -> Option<
             out("r12") _,
             options(nostack, readonly, pure),
         );
+        [a0, a1, a2]
+    }};
+}
+
+/// The first `full` inputs (a positive multiple of 4, at most `cols`) of three int8 rows of
+/// `cols` against x̃ in kernel order. Weights in blob order meet x̃ at kernel positions
+/// 0, 2, 1, 3: byte offsets 0, 4, 2, 6 of each pass's four x̃.
+#[inline]
+pub(super) fn dot3_i8(w: &[u8], cols: usize, full: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
+    if full == 0 || full % 4 != 0 || full > cols || w.len() != 3 * cols || xt.len() < full {
+        return None;
     }
-    Some([a0, a1, a2])
+    // SAFETY: the loop runs `full / 4 ≥ 1` times, until `px` reaches `end = xt + full`. Pass g
+    // reads four i16 at `px + 0, 2, 4, 6` bytes with `px = xt + 8g` bytes (`xt` is an
+    // `&[i16]`, so 2-byte aligned as `LDRH` needs, and holds at least `full` of them) and,
+    // for k = 0..4, one byte at `q + k`, `q + k + cols` and `q + k + 2·cols` with `q = w + 4g`
+    // (`w` holds exactly `3·cols` bytes and `4g + 4 ≤ full ≤ cols`). So every access
+    // stays inside the two slices. The asm writes only its declared registers and the
+    // flags, and touches no stack.
+    let acc = unsafe {
+        three_rows!(
+            w.as_ptr(),
+            xt,
+            cols,
+            2 * cols,
+            full,
+            input!("0", "ldrb", "sxtb", "ldrsb", "1"),
+            input!("4", "ldrb", "sxtb", "ldrsb", "1"),
+            input!("2", "ldrb", "sxtb", "ldrsb", "1"),
+            input!("6", "ldrb", "sxtb", "ldrsb", "1")
+        )
+    };
+    Some(acc)
 }
 
 /// The first `full` inputs (a positive multiple of 4, at most `cols`) of three int16 rows of
-/// `cols` (in kernel order) against x̃.
+/// `cols` (in kernel order, as x̃) against x̃: positions meet in order, byte offsets 0, 2, 4, 6.
 #[inline]
 pub(super) fn dot3_i16(v: &[i16], cols: usize, full: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
     if full == 0 || full % 4 != 0 || full > cols || v.len() != 3 * cols || xt.len() < full {
         return None;
     }
-    let (a0, a1, a2): (i32, i32, i32);
     // SAFETY: the loop runs `full / 4 ≥ 1` times, until `px` reaches `end = xt + full`. Pass g
     // reads four i16 at `px + 0, 2, 4, 6` bytes with `px = xt + 8g` bytes and, for k = 0..4,
     // one i16 at `q + 2k`, `q + 2k + 2·cols` and `q + 2k + 4·cols` bytes with `q = v + 8g`
@@ -139,87 +133,18 @@ pub(super) fn dot3_i16(v: &[i16], cols: usize, full: usize, xt: &[i16]) -> Optio
     // requires. So every access stays inside
     // the two slices. The asm writes only its declared registers and the flags, and touches
     // no stack.
-    unsafe {
-        asm!(
-            // The accumulators and the end of x̃ live in high registers, which Thumb-1 asm
-            // can only take as clobbers: set them up from the low registers, and read the
-            // sums back into low ones at the end.
-            "mov r12, {x}",
-            "movs {w}, #0",
-            "mov r8, {w}",
-            "mov r10, {w}",
-            "mov r11, {w}",
-            "2:",
-            "ldrh {x}, [{px}, #0]",
-            "sxth {x}, {x}",
-            "ldrh {w}, [{q}, #0]",
-            "sxth {w}, {w}",
-            "muls {w}, {x}, {w}",
-            "add r8, {w}",
-            "ldrsh {w}, [{q}, {c}]",
-            "muls {w}, {x}, {w}",
-            "add r10, {w}",
-            "ldrsh {w}, [{q}, {c2}]",
-            "muls {w}, {x}, {w}",
-            "add r11, {w}",
-            "ldrh {x}, [{px}, #2]",
-            "sxth {x}, {x}",
-            "ldrh {w}, [{q}, #2]",
-            "sxth {w}, {w}",
-            "muls {w}, {x}, {w}",
-            "add r8, {w}",
-            "adds {q}, #2",
-            "ldrsh {w}, [{q}, {c}]",
-            "muls {w}, {x}, {w}",
-            "add r10, {w}",
-            "ldrsh {w}, [{q}, {c2}]",
-            "muls {w}, {x}, {w}",
-            "add r11, {w}",
-            "ldrh {x}, [{px}, #4]",
-            "sxth {x}, {x}",
-            "ldrh {w}, [{q}, #2]",
-            "sxth {w}, {w}",
-            "muls {w}, {x}, {w}",
-            "add r8, {w}",
-            "adds {q}, #2",
-            "ldrsh {w}, [{q}, {c}]",
-            "muls {w}, {x}, {w}",
-            "add r10, {w}",
-            "ldrsh {w}, [{q}, {c2}]",
-            "muls {w}, {x}, {w}",
-            "add r11, {w}",
-            "ldrh {x}, [{px}, #6]",
-            "sxth {x}, {x}",
-            "ldrh {w}, [{q}, #2]",
-            "sxth {w}, {w}",
-            "muls {w}, {x}, {w}",
-            "add r8, {w}",
-            "adds {q}, #2",
-            "ldrsh {w}, [{q}, {c}]",
-            "muls {w}, {x}, {w}",
-            "add r10, {w}",
-            "ldrsh {w}, [{q}, {c2}]",
-            "muls {w}, {x}, {w}",
-            "add r11, {w}",
-            "adds {q}, #2",
-            "adds {px}, #8",
-            "cmp {px}, r12",
-            "bne 2b",
-            "mov {x}, r8",
-            "mov {w}, r10",
-            "mov {c}, r11",
-            q = inout(reg) v.as_ptr() => _,
-            px = inout(reg) xt.as_ptr() => _,
-            c = inout(reg) 2 * cols => a2,
-            c2 = in(reg) 4 * cols,
-            x = inout(reg) xt.as_ptr().wrapping_add(full) => a0,
-            w = out(reg) a1,
-            out("r8") _,
-            out("r10") _,
-            out("r11") _,
-            out("r12") _,
-            options(nostack, readonly, pure),
-        );
-    }
-    Some([a0, a1, a2])
+    let acc = unsafe {
+        three_rows!(
+            v.as_ptr(),
+            xt,
+            2 * cols,
+            4 * cols,
+            full,
+            input!("0", "ldrh", "sxth", "ldrsh", "2"),
+            input!("2", "ldrh", "sxth", "ldrsh", "2"),
+            input!("4", "ldrh", "sxth", "ldrsh", "2"),
+            input!("6", "ldrh", "sxth", "ldrsh", "2")
+        )
+    };
+    Some(acc)
 }
