@@ -180,7 +180,7 @@ print(f"instructions and the unfolded int8 path {ui / base:.2f}×; per MAC, "
       f"{(fi / folded_macs) / (base / unfolded_macs):.2f}× and {(ui / unfolded_macs) / (base / unfolded_macs):.2f}×.")
 print("The f32 build still folds on SetTask (the protocol is unchanged); its decisions never use the fold.")
 print()
-print(f"Toolchain: {rustc}; {qemu}; `opt-level = \"s\"`, LTO, one codegen unit.")
+print(f"Toolchain: {rustc}; {qemu}; LTO, one codegen unit; opt-level \"s\" on the M4F and M0, 3 on the M3 (`firmware-example/.cargo/config.toml`; `bench/opt_levels.sh` measures the choice, `bench/results/opt-levels.md`).")
 PY
 # CMSIS-NN peer section (exits non-zero on a missing run or a failed output check).
 python3 bench/cmsis-peer/report.py "$work" >>"$work/mcu.md"

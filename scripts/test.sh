@@ -25,6 +25,7 @@ arm-none-eabi-gcc --version | head -1
 step "format"
 cargo fmt --all --check
 (cd firmware-example && cargo fmt --check)
+(cd bench/cmsis-peer && cargo fmt --check)
 
 step "clippy (host workspace, all features)"
 cargo clippy --workspace --all-targets --all-features -- -D warnings
@@ -54,6 +55,22 @@ step "firmware-example: clippy and build for each board (the HIL tests above ran
 
 step "kernels: the shipped firmware runs the assembly kernels (disassembly check)"
 ./scripts/check-kernels.sh
+
+step "CMSIS-NN peer: the same network through CMSIS-NN's kernels, checked against sf-infer on the device"
+# bench/cmsis-peer exits non-zero when the peer's trunk activations, ψ or folded outputs differ
+# from sf-infer's (bench/results/mcu.md states the relation per layer); bench/mcu.sh times it.
+peer_log=$(mktemp)
+for b in "thumbv7em-none-eabihf board-mps2-an386" "thumbv7m-none-eabi board-lm3s6965evb" "thumbv6m-none-eabi board-microbit"; do
+    read -r target feature <<<"$b"
+    if ! (cd bench/cmsis-peer && cargo run --release --quiet --target "$target" --no-default-features \
+        --features "$feature" </dev/null >"$peer_log" 2>&1); then
+        tail -20 "$peer_log" >&2
+        echo "cmsis-peer on $feature failed (log above)" >&2
+        exit 1
+    fi
+    echo "cmsis-peer $feature: outputs checked, $(grep -c . "$peer_log") report lines"
+done
+rm -f "$peer_log"
 
 step "no-panic proof: a probe calling sf-infer's whole public API must link without a panic handler"
 ./scripts/no-panic.sh

@@ -49,7 +49,7 @@
 //!
 //! ## Memory
 //! Inference allocates nothing. The RAM it needs is: the [`Model`] handle (a few words), one
-//! [`Task`] (`2·MAX_FEATURES + 1` bytes, padded), one [`Scratch<W>`] (`2·W` bytes, with
+//! [`Task`] (`2·MAX_FEATURES + 1` bytes, padded), one [`Scratch<W>`] (about `4·W` bytes, with
 //! `W ≥` [`Model::scratch_width`]; tabular models need none) and a small, fixed stack frame —
 //! no recursion anywhere.
 //!

@@ -6,6 +6,7 @@ use serde::Serialize;
 use serde_json::{json, Value};
 use sf_infer::blob::{BlobView, CRC32, CRC_LEN, HEADER_LEN};
 use sf_infer::fold::folded_task_bytes;
+use sf_infer::scratch::scratch_bytes;
 use sf_infer::{Model, Task};
 
 /// The report on one file.
@@ -113,7 +114,7 @@ fn fill(bytes: &[u8], r: &mut FileReport) {
         }
     }
     let (v, rows) = model.folded_len();
-    let scratch = 2 * model.scratch_width();
+    let scratch = scratch_bytes(model.scratch_width());
     let task = std::mem::size_of::<Task>();
     let folded = folded_task_bytes(v, rows);
     d.insert("dims".into(), dims);

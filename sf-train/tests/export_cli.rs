@@ -38,7 +38,8 @@ fn inspect_reports_every_file_and_fails_on_any_invalid_one() {
     assert_eq!(files[0]["valid"], true);
     assert_eq!(files[0]["macs_per_decision"]["unfolded"], 32560);
     assert_eq!(files[0]["macs_per_decision"]["folded"], 6784);
-    assert_eq!(files[0]["ram_bytes"]["scratch"], 128);
+    // Width 64: the centred int16 input (2·64 B) and the two int8 ping-pong buffers (2·64 B).
+    assert_eq!(files[0]["ram_bytes"]["scratch"], 2 * 64 + 2 * 64);
     assert_eq!(files[0]["crc"]["ok"], true);
     assert_eq!(files[1]["kind"], "tabular");
 
