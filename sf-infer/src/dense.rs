@@ -56,20 +56,20 @@ impl<'a> Dense<'a> {
             .map(|((w, b), (m, &s))| (w, le_i32(b), le_i32(m), s as i8))
     }
 
-    /// Runs `f(acc_r, multiplier_r, shift_r)` for every row in order, where
-    /// `acc_r = bias_r + Σ_i W_ri·x̃_i` (saturating the bias add, which the bias limit of
-    /// [`crate::fixed::BIAS_LIMIT`] keeps exact) and `xt` is the centred input in kernel order
-    /// ([`crate::kernel`]). Rows run three at a time through [`kernel::dot3_i8`].
+    /// Runs `f(r, acc, bias, multiplier, shift)` for each block of rows `r .. r + acc.len()` in
+    /// order, where `acc` holds `Σ_i W_ri·x̃_i` (`xt` the centred input in kernel order,
+    /// [`crate::kernel`]) and the other three are those rows' requantization parameters as the
+    /// blob stores them. Rows run three at a time through [`kernel::dot3_i8`], the one or two
+    /// left one at a time.
     #[inline]
-    fn for_each_acc(&self, xt: &[i16], mut f: impl FnMut(i32, i32, i8)) {
+    fn for_each_block(&self, xt: &[i16], mut f: impl FnMut(usize, &[i32], &[u8], &[u8], &[u8])) {
         // Index loops rather than iterator adaptors: at the firmware's opt-level "s" LLVM left
         // `Zip::new` and `Map::next` out of line, a call per row on the Cortex-M0.
         let cols = self.cols;
         let rows = self.shift.len();
         let mut r = 0;
         while r < rows {
-            // Three rows a pass, then the one or two left one at a time; one call site of
-            // `f`, so it stays inline.
+            // One call site of `f`, so it stays inline.
             let n = if r + kernel::ROWS <= rows { kernel::ROWS } else { 1 };
             let Some(block) = self.weights.get(r * cols..(r + n) * cols) else { return };
             let acc = if n == kernel::ROWS {
@@ -78,45 +78,72 @@ impl<'a> Dense<'a> {
                 [kernel::dot1_i8(block, xt), 0, 0]
             };
             // One bounds check per block for the rows' requantization parameters.
-            let (Some(bias), Some(mult), Some(shift)) = (
+            let (Some(acc), Some(bias), Some(mult), Some(shift)) = (
+                acc.get(..n),
                 self.bias.get(4 * r..4 * (r + n)),
                 self.multiplier.get(4 * r..4 * (r + n)),
                 self.shift.get(r..r + n),
             ) else {
                 return;
             };
+            f(r, acc, bias, mult, shift);
+            r += n;
+        }
+    }
+
+    /// Runs `f(acc_r, multiplier_r, shift_r)` for every row in order, where
+    /// `acc_r = bias_r + Σ_i W_ri·x̃_i` (saturating the bias add, which the bias limit of
+    /// [`crate::fixed::BIAS_LIMIT`] keeps exact).
+    #[inline]
+    fn for_each_acc(&self, xt: &[i16], mut f: impl FnMut(i32, i32, i8)) {
+        self.for_each_block(xt, |_, acc, bias, mult, shift| {
             for (((&a, b), m), &s) in
                 acc.iter().zip(bias.chunks_exact(4)).zip(mult.chunks_exact(4)).zip(shift)
             {
                 f(a.saturating_add(le_i32(b)), le_i32(m), s as i8);
             }
-            r += n;
-        }
+        });
     }
 
     /// Hidden layer with fused ReLU: `y_r = clamp(zp_out + acc_r·M_r, zp_out, 127)`.
     ///
     /// Error per output: ≤ 1 LSB against the exact real requantization, then the documented
-    /// clamp (see [`crate::fixed::requantize_i8`]).
+    /// clamp (see [`crate::fixed::requantize_i8`]). On the Cortex-M4 each block's
+    /// requantization runs as assembly ([`kernel::requantize_relu`]), the same arithmetic.
     #[inline]
     pub fn forward_relu(&self, xt: &[i16], zp_out: i8, y: &mut [i8]) {
-        let mut out = y.iter_mut();
-        self.for_each_acc(xt, |acc, m, s| {
-            if let Some(o) = out.next() {
-                *o = requantize_i8(acc, m, s, zp_out, zp_out);
+        self.for_each_block(xt, |r, acc, bias, mult, shift| {
+            let Some(y) = y.get_mut(r..r + acc.len()) else { return };
+            if kernel::requantize_relu(acc, bias, mult, shift, zp_out, y) {
+                return;
+            }
+            for ((((o, &a), b), m), &s) in
+                y.iter_mut().zip(acc).zip(bias.chunks_exact(4)).zip(mult.chunks_exact(4)).zip(shift)
+            {
+                *o = requantize_i8(a.saturating_add(le_i32(b)), le_i32(m), s as i8, zp_out, zp_out);
             }
         });
     }
 
     /// Head rows as int16 ψ, combined with w on the fly: returns `Σ_r ψ_r · w_r` exactly in
-    /// `i64`, where `ψ_r = clamp(acc_r·M_r, i16)` (error ≤ 1 LSB before the clamp).
+    /// `i64`, where `ψ_r = clamp(acc_r·M_r, i16)` (error ≤ 1 LSB before the clamp). On the
+    /// Cortex-M4 each block's requantization runs as assembly ([`kernel::requantize_i16`]).
     #[inline]
     pub fn psi_dot_w(&self, xt: &[i16], w: &[i16]) -> i64 {
-        let mut w = w.iter();
         let mut q = 0i64;
-        self.for_each_acc(xt, |acc, m, s| {
-            if let Some(&wk) = w.next() {
-                q += i64::from(i32::from(requantize_i16(acc, m, s)) * i32::from(wk));
+        self.for_each_block(xt, |r, acc, bias, mult, shift| {
+            let mut psi = [0i16; kernel::ROWS];
+            let Some(psi) = psi.get_mut(..acc.len()) else { return };
+            if !kernel::requantize_i16(acc, bias, mult, shift, psi) {
+                for ((((p, &a), b), m), &s) in
+                    psi.iter_mut().zip(acc).zip(bias.chunks_exact(4)).zip(mult.chunks_exact(4)).zip(shift)
+                {
+                    *p = requantize_i16(a.saturating_add(le_i32(b)), le_i32(m), s as i8);
+                }
+            }
+            let w = w.get(r..).unwrap_or(&[]);
+            for (&p, &wk) in psi.iter().zip(w) {
+                q += i64::from(i32::from(p) * i32::from(wk));
             }
         });
         q

@@ -172,3 +172,139 @@ pub(super) fn dot1_i8(w: &[u8], full: usize, xt: &[i16]) -> Option<i32> {
     }
     Some(a)
 }
+
+/// The requantization loop shared by [`requantize_relu`] and [`requantize_i16`]: per row
+/// `x = sat(acc + b)`, `high = ⌊(x·m + 2^30) / 2^31⌋` (`SMULL` + add), TFLite's rounding right
+/// shift by `−shift`, then `$finish` (clamp and store) and the loop. `$finish` sees the result in
+/// `{x}`.
+macro_rules! requantize_rows {
+    ($($finish:literal),+) => {
+        concat!(
+            "2:\n",
+            "ldr {x}, [{pa}], #4\n",
+            "ldr {t}, [{pb}], #4\n",
+            "qadd {x}, {x}, {t}\n",
+            "ldr {t}, [{pm}], #4\n",
+            "ldrsb {e}, [{ps}], #1\n",
+            "rsb {e}, {e}, #0\n",
+            "smull {x}, {hi}, {x}, {t}\n",
+            "adds {x}, {x}, #0x40000000\n",
+            "adc {hi}, {hi}, #0\n",
+            "lsr {x}, {x}, #31\n",
+            "orr {x}, {x}, {hi}, lsl #1\n",
+            // (x >> e) + ((x & mask) > (mask >> 1) + (x < 0)), mask = 2^e − 1
+            "mov {t}, #1\n",
+            "lsl {t}, {t}, {e}\n",
+            "sub {t}, {t}, #1\n",
+            "and {hi}, {x}, {t}\n",
+            "lsr {t}, {t}, #1\n",
+            "add {t}, {t}, {x}, lsr #31\n",
+            "asr {x}, {x}, {e}\n",
+            "cmp {hi}, {t}\n",
+            "it gt\n",
+            "addgt {x}, {x}, #1\n",
+            $($finish, "\n",)+
+            "subs {n}, {n}, #1\n",
+            "bne 2b\n",
+        )
+    };
+}
+
+/// Whether a block's rows take the assembly requantization: equal lengths, and every shift
+/// ≤ 0 (a shift may be positive when M ≥ 1). Multipliers need no check: a `Dense` exists only
+/// for a parsed blob, whose multipliers `Model::from_bytes` has checked to lie in [2^30, 2^31).
+#[inline(always)]
+fn requantizes(n: usize, bias: &[u8], mult: &[u8], shift: &[u8], out: usize) -> bool {
+    n != 0
+        && bias.len() == 4 * n
+        && mult.len() == 4 * n
+        && shift.len() == n
+        && out == n
+        && shift.iter().all(|&s| s as i8 <= 0)
+}
+
+/// Requantizes up to three accumulators of a hidden layer in one pass, fused ReLU:
+/// `y_r = clamp(zp + round(sat(acc_r + b_r)·M_r), zp, 127)`, where `bias`, `mult` are the rows'
+/// int32 LE bytes and `shift` their int8 shifts, straight from the blob.
+///
+/// The same arithmetic as [`crate::fixed::requantize_i8`] for a multiplier in `[2^30, 2^31)`
+/// and a shift ≤ 0 ([`requantizes`]), about 27 instructions a row against about 70 for the
+/// compiled Rust with its parameter reads. Returns `false`, having written nothing, for any
+/// other shape or parameter (the caller then runs the Rust path).
+#[inline]
+pub(super) fn requantize_relu(
+    acc: &[i32],
+    bias: &[u8],
+    mult: &[u8],
+    shift: &[u8],
+    zp: i8,
+    y: &mut [i8],
+) -> bool {
+    let n = acc.len();
+    if !requantizes(n, bias, mult, shift, y.len()) {
+        return false;
+    }
+    // SAFETY: the loop runs `n ≥ 1` times; pass r reads `acc[r]` (an `&[i32]`, aligned), 4 bytes at
+    // `bias + 4r` and `mult + 4r` (single `LDR`s, which ARMv7-M allows unaligned) and 1 byte at
+    // `shift + r`, and writes 1 byte at `y + r`; every length was checked equal to `n` (4·n for the
+    // int32 arrays) above. The asm writes only its declared registers, the flags and `y`, and
+    // touches no stack.
+    unsafe {
+        asm!(
+            requantize_rows!(
+                // + zero point (saturating), fused ReLU clamp to [zp, 127]
+                "qadd {x}, {x}, {zp}",
+                "cmp {x}, #127",
+                "it gt",
+                "movgt {x}, #127",
+                "cmp {x}, {zp}",
+                "it lt",
+                "movlt {x}, {zp}",
+                "strb {x}, [{py}], #1"
+            ),
+            pa = inout(reg) acc.as_ptr() => _,
+            pb = inout(reg) bias.as_ptr() => _,
+            pm = inout(reg) mult.as_ptr() => _,
+            ps = inout(reg) shift.as_ptr() => _,
+            py = inout(reg) y.as_mut_ptr() => _,
+            n = inout(reg) n => _,
+            zp = in(reg) i32::from(zp),
+            x = out(reg) _,
+            t = out(reg) _,
+            hi = out(reg) _,
+            e = out(reg) _,
+            options(nostack),
+        );
+    }
+    true
+}
+
+/// Requantizes up to three head accumulators to int16 ψ: `ψ_r = clamp_i16(round(sat(acc_r +
+/// b_r)·M_r))`, as [`crate::fixed::requantize_i16`] for the parameters [`requantizes`] takes
+/// (`SSAT #16` is the clamp). Returns `false`, having written nothing, otherwise.
+#[inline]
+pub(super) fn requantize_i16(acc: &[i32], bias: &[u8], mult: &[u8], shift: &[u8], psi: &mut [i16]) -> bool {
+    let n = acc.len();
+    if !requantizes(n, bias, mult, shift, psi.len()) {
+        return false;
+    }
+    // SAFETY: as in `requantize_relu`, with 2 bytes written at `psi + 2r` (an `&mut [i16]`, so
+    // 2-byte aligned as `STRH` needs; `psi.len() == n` was checked above).
+    unsafe {
+        asm!(
+            requantize_rows!("ssat {x}, #16, {x}", "strh {x}, [{py}], #2"),
+            pa = inout(reg) acc.as_ptr() => _,
+            pb = inout(reg) bias.as_ptr() => _,
+            pm = inout(reg) mult.as_ptr() => _,
+            ps = inout(reg) shift.as_ptr() => _,
+            py = inout(reg) psi.as_mut_ptr() => _,
+            n = inout(reg) n => _,
+            x = out(reg) _,
+            t = out(reg) _,
+            hi = out(reg) _,
+            e = out(reg) _,
+            options(nostack),
+        );
+    }
+    true
+}

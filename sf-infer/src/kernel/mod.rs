@@ -133,6 +133,46 @@ pub(crate) fn dot1_i16(v: &[i16], xt: &[i16]) -> i32 {
     portable::dot1_i16(v, xt)
 }
 
+/// Requantizes a block of hidden-layer accumulators with fused ReLU into `y`, in assembly where
+/// the core has one (`dsp::requantize_relu`, the Cortex-M4); `false`, having written nothing,
+/// where it has none or the block's parameters are outside its case, and the caller then runs
+/// [`crate::fixed::requantize_i8`], the same arithmetic.
+#[inline(always)]
+pub(crate) fn requantize_relu(
+    acc: &[i32],
+    bias: &[u8],
+    mult: &[u8],
+    shift: &[u8],
+    zp: i8,
+    y: &mut [i8],
+) -> bool {
+    #[cfg(sf_dsp)]
+    {
+        dsp::requantize_relu(acc, bias, mult, shift, zp, y)
+    }
+    #[cfg(not(sf_dsp))]
+    {
+        let _ = (acc, bias, mult, shift, zp, y);
+        false
+    }
+}
+
+/// Requantizes a block of head accumulators to int16 ψ into `psi`, in assembly where the core
+/// has one (the Cortex-M4); `false`, having written nothing, otherwise, and the caller then runs
+/// [`crate::fixed::requantize_i16`], the same arithmetic.
+#[inline(always)]
+pub(crate) fn requantize_i16(acc: &[i32], bias: &[u8], mult: &[u8], shift: &[u8], psi: &mut [i16]) -> bool {
+    #[cfg(sf_dsp)]
+    {
+        dsp::requantize_i16(acc, bias, mult, shift, psi)
+    }
+    #[cfg(not(sf_dsp))]
+    {
+        let _ = (acc, bias, mult, shift, psi);
+        false
+    }
+}
+
 /// The assembly kernel of this core on the full groups of four, the portable tail on the rest
 /// (the first layer of the reacher has six inputs). `None` for fewer than four inputs or
 /// lengths that do not match.
