@@ -89,6 +89,19 @@ fn export_json_report_has_the_documented_fields() {
     assert!((0.0..=1.0).contains(&ties) && (0.0..=1.0).contains(&beyond));
     // Agreement overall is the tie and non-tie agreements weighted; near-ties can only lower it.
     assert!(agreement <= (1.0 - ties) * beyond + ties + 1e-9, "{agreement} {ties} {beyond}");
+    // The certificate: ε_calib comes from the calibration states, the margins from the held-out
+    // ones; where a margin exceeds 2·ε_calib the int8 action must be the f32 one, unless some
+    // held-out error exceeds ε_calib, which this would catch.
+    let eps_calib = v["eps_calib"].as_f64().unwrap();
+    assert!(eps_calib > 0.0 && eps_calib.is_finite(), "ε_calib {eps_calib}");
+    let certified = v["certified_fraction"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&certified), "certified fraction {certified}");
+    for k in ["certified_agreement", "certified_agreement_unfolded"] {
+        match v[k].as_f64() {
+            Some(a) => assert_eq!(a, 1.0, "{k}: a certified decision disagrees"),
+            None => assert_eq!(certified, 0.0, "{k} is null although {certified} is certified"),
+        }
+    }
     // The blob it wrote is valid.
     assert!(sf_infer::Model::from_bytes(&std::fs::read(&out).unwrap()).is_ok());
     std::fs::remove_dir_all(&dir).unwrap();

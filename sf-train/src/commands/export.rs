@@ -120,6 +120,18 @@ pub fn export(a: &ExportCli) -> anyhow::Result<ExitCode> {
             100.0 * r.near_tie_fraction,
             100.0 * r.action_agreement_beyond_ties
         );
+        let agreement = match (r.certified_agreement, r.certified_agreement_unfolded) {
+            (Some(f), Some(u)) => {
+                format!("int8 agrees on {:.2} % of them (unfolded {:.2} %)", 100.0 * f, 100.0 * u)
+            }
+            _ => "so none is certified".to_string(),
+        };
+        println!(
+            "  certified: ε_calib = {:.4} (max |Q_f32 − Q_int8| on the calibration states); {:.2} % of \
+             held-out decisions have an f32 margin > 2·ε_calib; {agreement}",
+            r.eps_calib,
+            100.0 * r.certified_fraction,
+        );
         println!(
             "  f32 GPI value given up by the int8 action: mean {:.5}, max {:.4}",
             r.action_regret_mean, r.action_regret_max

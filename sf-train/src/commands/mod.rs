@@ -150,6 +150,14 @@ pub fn demo(
         format!("{:.1} %", 100.0 * q.action_agreement),
         q.action_agreement >= 0.98,
     ));
+    // Required: where the f32 margin exceeds twice the calibration states' worst error, the int8
+    // action must be the f32 one.
+    let certified = (q.certified_fraction * (q.held_out_states * test_tasks().len()) as f64).round();
+    summary.push((
+        "certified decisions agree (2·ε_calib)".into(),
+        format!("{certified:.0} certified"),
+        q.certified_agreement.is_none_or(|a| a == 1.0) && q.certified_agreement_unfolded.is_none_or(|a| a == 1.0),
+    ));
 
     println!("[3/4] hardware in the loop on {} (QEMU)", board.name());
     let elf = build_firmware(board, &blob_path, &[], None)?;

@@ -76,6 +76,9 @@ pub struct Exported {
     pub meta: Meta,
     /// The quantized network and blob.
     pub quantized: ptq::Quantized,
+    /// The calibration states the activation ranges came from (rollouts on the training
+    /// tasks); the report measures `eps_calib` on them, never on the states it certifies.
+    pub calibration: Vec<Observation>,
 }
 
 /// Loads an SF-DQN checkpoint (a checkpoint directory or a run directory) and quantizes it with
@@ -99,7 +102,7 @@ pub fn export_checkpoint(checkpoint: &Path, opts: &ExportOptions) -> anyhow::Res
         calib::calibration_seed(opts.seed),
     )?;
     let quantized = ptq::quantize(&policy, &states, &opts.ptq)?;
-    Ok(Exported { policy, meta, quantized })
+    Ok(Exported { policy, meta, quantized, calibration: states })
 }
 
 /// The 8 test tasks (one-hot on targets 4..12).
@@ -163,7 +166,7 @@ pub fn export_report(
         &cfg.reacher,
         cfg.gamma,
         &e.quantized.blob,
-        &held,
+        report::States { calibration: &e.calibration, held_out: &held },
         &test_tasks(),
         episodes,
         seed,

@@ -88,9 +88,31 @@ pub struct Bound {
     pub bound: f64,
 }
 
+/// The two disjoint state sets of a report.
+#[derive(Debug, Clone, Copy)]
+pub struct States<'a> {
+    /// The calibration states (rollouts on the training tasks): `eps_calib` is measured here.
+    pub calibration: &'a [Observation],
+    /// Held-out states (rollouts on the test tasks, another seed stream): everything else.
+    pub held_out: &'a [Observation],
+}
+
 /// The quantization report.
 #[derive(Debug, Clone, Serialize)]
 pub struct QuantReport {
+    /// `max |Q_f32 − Q_int8|` over the **calibration** states, every policy, action and test
+    /// task, folded and unfolded: an error bound measured on other states than the ones it
+    /// certifies below, so the certificate can fail.
+    pub eps_calib: f64,
+    /// Share of held-out decisions whose f32 GPI margin (best action's value minus the
+    /// second-best's) exceeds `2·eps_calib`: where every int8 value within `eps_calib` of its
+    /// f32 one forces the int8 GPI action to be the f32 one.
+    pub certified_fraction: f64,
+    /// Folded int8 agreement with f32 GPI on those certified decisions: 1.0 unless some
+    /// held-out error exceeds `eps_calib`; `None` (JSON `null`) when no decision is certified.
+    pub certified_agreement: Option<f64>,
+    /// The same for the unfolded int8 path.
+    pub certified_agreement_unfolded: Option<f64>,
     /// `max |Q_f32 − Q_int|` over held-out states, policies, actions and test tasks, for the
     /// worse of the folded and unfolded integer paths: the ε of the bound.
     pub eps_max: f64,
@@ -144,12 +166,16 @@ pub fn report(
     cfg: &ReacherConfig,
     gamma: f64,
     blob: &[u8],
-    held_out: &[Observation],
+    states: States<'_>,
     tasks: &[Vec<f64>],
     episodes: usize,
     seed: u64,
 ) -> anyhow::Result<QuantReport> {
-    anyhow::ensure!(!held_out.is_empty() && !tasks.is_empty() && episodes > 0, "empty report set");
+    let held_out = states.held_out;
+    anyhow::ensure!(
+        !held_out.is_empty() && !states.calibration.is_empty() && !tasks.is_empty() && episodes > 0,
+        "empty report set"
+    );
     let model = Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("blob: {e}"))?;
     let (a, d, p) = (policy.shape.actions, policy.shape.features, sources.len());
     let frac = model.obs_frac_bits().ok_or_else(|| anyhow::anyhow!("not an MLP blob"))?;
@@ -162,6 +188,8 @@ pub fn report(
     let mut agree_beyond_ties = 0usize;
     let mut q_u = vec![0i64; a];
     let mut q_f = vec![0i64; a];
+    let eps_calib = max_q_error(&model, policy, p, states.calibration, tasks)?;
+    let (mut certified, mut certified_agree_f, mut certified_agree_u) = (0usize, 0usize, 0usize);
     for w in tasks {
         let wq = w_fixed(w, model.w_frac_bits())?;
         let task = model.task(&wq).map_err(|e| anyhow::anyhow!("task: {e}"))?;
@@ -198,6 +226,11 @@ pub fn report(
                 .filter(|&act| act != best)
                 .map(|act| gpi_value(&psi, a, d, w, 0..p, act))
                 .fold(f64::NEG_INFINITY, f64::max);
+            if q_best - second > 2.0 * eps_calib {
+                certified += 1;
+                certified_agree_f += usize::from(usize::from(df.action) == best);
+                certified_agree_u += usize::from(usize::from(du.action) == best);
+            }
             let near_tie = q_best - second < 1e-3;
             near_ties += usize::from(near_tie);
             agree_beyond_ties += usize::from(!near_tie && usize::from(df.action) == best);
@@ -235,6 +268,10 @@ pub fn report(
         })
         .collect();
     Ok(QuantReport {
+        eps_calib,
+        certified_fraction: certified as f64 / decisions.max(1) as f64,
+        certified_agreement: (certified > 0).then(|| certified_agree_f as f64 / certified as f64),
+        certified_agreement_unfolded: (certified > 0).then(|| certified_agree_u as f64 / certified as f64),
         eps_max,
         eps_mean: sum_f / n.max(1) as f64,
         eps_max_unfolded: eps_u,
@@ -255,4 +292,45 @@ pub fn report(
         held_out_states: held_out.len(),
         episodes,
     })
+}
+
+/// `max |Q_f32 − Q_int8|` of every policy and action, folded and unfolded, over `states` and
+/// `tasks`.
+fn max_q_error(
+    model: &Model<'_>,
+    policy: &SfPolicy,
+    policies: usize,
+    states: &[Observation],
+    tasks: &[Vec<f64>],
+) -> anyhow::Result<f64> {
+    let (a, d) = (policy.shape.actions, policy.shape.features);
+    let frac = model.obs_frac_bits().ok_or_else(|| anyhow::anyhow!("not an MLP blob"))?;
+    let qf = model.q_frac_bits();
+    let mut scratch = HostScratch::new();
+    let mut folded = Box::new(HostFolded::new());
+    let (mut q_u, mut q_f) = (vec![0i64; a], vec![0i64; a]);
+    let mut eps = 0.0f64;
+    for w in tasks {
+        let task = model.task(&w_fixed(w, model.w_frac_bits())?).map_err(|e| anyhow::anyhow!("task: {e}"))?;
+        model.fold_task(&task, &mut *folded).map_err(|e| anyhow::anyhow!("fold: {e}"))?;
+        for obs in states {
+            let psi = policy.psi(obs);
+            let x: [i16; OBS_DIM] = obs_fixed(obs, frac)?;
+            let input = Input::Observation(&x);
+            for j in 0..policies {
+                model.q_values(j, input, &task, &mut scratch, &mut q_u).map_err(anyhow::Error::msg)?;
+                model
+                    .q_values_folded(j, input, &*folded, &mut scratch, &mut q_f)
+                    .map_err(anyhow::Error::msg)?;
+                for act in 0..a {
+                    let row = &psi[(j * a + act) * d..][..d];
+                    let q32: f64 = row.iter().zip(w).map(|(p, w)| f64::from(*p) * w).sum();
+                    eps = eps
+                        .max((from_fixed(q_u[act], qf) - q32).abs())
+                        .max((from_fixed(q_f[act], qf) - q32).abs());
+                }
+            }
+        }
+    }
+    Ok(eps)
 }
