@@ -156,7 +156,8 @@ pub fn demo(
     summary.push((
         "certified decisions agree (2·ε_calib)".into(),
         format!("{certified:.0} certified"),
-        q.certified_agreement.is_none_or(|a| a == 1.0) && q.certified_agreement_unfolded.is_none_or(|a| a == 1.0),
+        q.certified_agreement.is_none_or(|a| a == 1.0)
+            && q.certified_agreement_unfolded.is_none_or(|a| a == 1.0),
     ));
 
     println!("[3/4] hardware in the loop on {} (QEMU)", board.name());
