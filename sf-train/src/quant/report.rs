@@ -179,7 +179,6 @@ pub fn report(
     let model = Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("blob: {e}"))?;
     let (a, d, p) = (policy.shape.actions, policy.shape.features, sources.len());
     let frac = model.obs_frac_bits().ok_or_else(|| anyhow::anyhow!("not an MLP blob"))?;
-    let qf = model.q_frac_bits();
     let mut scratch = HostScratch::new();
     let mut folded = Box::new(HostFolded::new());
     let (mut eps_u, mut eps_f, mut sum_f, mut n) = (0.0f64, 0.0f64, 0.0f64, 0usize);
@@ -198,22 +197,13 @@ pub fn report(
             let psi = policy.psi(obs);
             let x: [i16; OBS_DIM] = obs_fixed(obs, frac)?;
             let input = Input::Observation(&x);
-            for j in 0..p {
-                model.q_values(j, input, &task, &mut scratch, &mut q_u).map_err(anyhow::Error::msg)?;
-                model
-                    .q_values_folded(j, input, &*folded, &mut scratch, &mut q_f)
-                    .map_err(anyhow::Error::msg)?;
-                for act in 0..a {
-                    let row = &psi[(j * a + act) * d..][..d];
-                    let q32: f64 = row.iter().zip(w).map(|(p, w)| f64::from(*p) * w).sum();
-                    let eu = (from_fixed(q_u[act], qf) - q32).abs();
-                    let ef = (from_fixed(q_f[act], qf) - q32).abs();
-                    eps_u = eps_u.max(eu);
-                    eps_f = eps_f.max(ef);
-                    sum_f += ef;
-                    n += 1;
-                }
-            }
+            let mut paths = IntPaths { model: &model, task: &task, folded: &folded, scratch: &mut scratch };
+            q_errors(&mut paths, &psi, input, w, (p, a, d), &mut q_u, &mut q_f, |eu, ef| {
+                eps_u = eps_u.max(eu);
+                eps_f = eps_f.max(ef);
+                sum_f += ef;
+                n += 1;
+            })?;
             let (_, best, q_best) = gpi_argmax(&psi, a, d, w, 0..p);
             let du = model.gpi(input, &task, &mut scratch).map_err(anyhow::Error::msg)?;
             let df = model.gpi_folded(input, &*folded, &mut scratch).map_err(anyhow::Error::msg)?;
@@ -294,6 +284,44 @@ pub fn report(
     })
 }
 
+/// The integer paths a Q error is measured on: a model, a task and its folded form.
+struct IntPaths<'m, 's> {
+    model: &'m Model<'m>,
+    task: &'m sf_infer::Task,
+    folded: &'m HostFolded,
+    scratch: &'s mut HostScratch,
+}
+
+/// Calls `f(|Q_unfolded − Q_f32|, |Q_folded − Q_f32|)` for every policy and action at one
+/// observation (`psi` its f32 SFs, `input` its fixed-point form) under task `w`; `(policies,
+/// actions, features)` are the network's dims, `q_u` and `q_f` buffers of `actions` values.
+#[allow(clippy::too_many_arguments)]
+fn q_errors(
+    paths: &mut IntPaths<'_, '_>,
+    psi: &[f32],
+    input: Input<'_>,
+    w: &[f64],
+    (policies, a, d): (usize, usize, usize),
+    q_u: &mut [i64],
+    q_f: &mut [i64],
+    mut f: impl FnMut(f64, f64),
+) -> anyhow::Result<()> {
+    let qf = paths.model.q_frac_bits();
+    for j in 0..policies {
+        paths.model.q_values(j, input, paths.task, paths.scratch, q_u).map_err(anyhow::Error::msg)?;
+        paths
+            .model
+            .q_values_folded(j, input, paths.folded, paths.scratch, q_f)
+            .map_err(anyhow::Error::msg)?;
+        for act in 0..a {
+            let row = &psi[(j * a + act) * d..][..d];
+            let q32: f64 = row.iter().zip(w).map(|(p, w)| f64::from(*p) * w).sum();
+            f((from_fixed(q_u[act], qf) - q32).abs(), (from_fixed(q_f[act], qf) - q32).abs());
+        }
+    }
+    Ok(())
+}
+
 /// `max |Q_f32 − Q_int8|` of every policy and action, folded and unfolded, over `states` and
 /// `tasks`.
 fn max_q_error(
@@ -305,7 +333,6 @@ fn max_q_error(
 ) -> anyhow::Result<f64> {
     let (a, d) = (policy.shape.actions, policy.shape.features);
     let frac = model.obs_frac_bits().ok_or_else(|| anyhow::anyhow!("not an MLP blob"))?;
-    let qf = model.q_frac_bits();
     let mut scratch = HostScratch::new();
     let mut folded = Box::new(HostFolded::new());
     let (mut q_u, mut q_f) = (vec![0i64; a], vec![0i64; a]);
@@ -314,22 +341,20 @@ fn max_q_error(
         let task = model.task(&w_fixed(w, model.w_frac_bits())?).map_err(|e| anyhow::anyhow!("task: {e}"))?;
         model.fold_task(&task, &mut *folded).map_err(|e| anyhow::anyhow!("fold: {e}"))?;
         for obs in states {
-            let psi = policy.psi(obs);
             let x: [i16; OBS_DIM] = obs_fixed(obs, frac)?;
-            let input = Input::Observation(&x);
-            for j in 0..policies {
-                model.q_values(j, input, &task, &mut scratch, &mut q_u).map_err(anyhow::Error::msg)?;
-                model
-                    .q_values_folded(j, input, &*folded, &mut scratch, &mut q_f)
-                    .map_err(anyhow::Error::msg)?;
-                for act in 0..a {
-                    let row = &psi[(j * a + act) * d..][..d];
-                    let q32: f64 = row.iter().zip(w).map(|(p, w)| f64::from(*p) * w).sum();
-                    eps = eps
-                        .max((from_fixed(q_u[act], qf) - q32).abs())
-                        .max((from_fixed(q_f[act], qf) - q32).abs());
-                }
-            }
+            let mut paths = IntPaths { model, task: &task, folded: &folded, scratch: &mut scratch };
+            q_errors(
+                &mut paths,
+                &policy.psi(obs),
+                Input::Observation(&x),
+                w,
+                (policies, a, d),
+                &mut q_u,
+                &mut q_f,
+                |eu, ef| {
+                    eps = eps.max(eu).max(ef);
+                },
+            )?;
         }
     }
     Ok(eps)
