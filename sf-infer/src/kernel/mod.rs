@@ -19,7 +19,8 @@
 //! [`crate::fold`] no partial sum leaves `i32`, and where an intermediate would, wrapping
 //! arithmetic still lands on the exact final sum.
 //!
-//! Rows of a multiple of four inputs run assembly on two cores: on `thumbv7em` (build script
+//! Rows of at least four inputs run assembly on their full groups of four on two cores (the
+//! Rust tail takes the rest): on `thumbv7em` (build script
 //! cfg `sf_dsp`) the `SXTB16`/`SMLAD` loops of `dsp`, on `thumbv6m` (cfg `sf_v6m`) the
 //! `LDRSB`/`MULS` loops of `v6m`. Everything else (`thumbv7m`, other shapes, every host
 //! build) runs the portable twin of `portable`, which the tests compare with an independent
