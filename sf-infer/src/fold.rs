@@ -16,8 +16,9 @@
 //! `P·A·d·h` (+ `P·A·d` for ψ·w). The sum `Σ v_i·x̃_i` is exact in `i32`:
 //! `32767 · 255 · 256 < 2^31`.
 //!
-//! Folding costs `2·P·A·d·h` exact integer multiply-adds (i128 on the host, software on an M0),
-//! once per task.
+//! Folding costs `2·P·A·d·h` integer multiply-adds once per task, each two exact 32-bit
+//! products of a 31-bit coefficient (`fold_row`), with an exact `i128` fallback. `v` is stored
+//! in the kernel order of [`crate::kernel`], so decisions run the same loops as the layers.
 //!
 //! # Error
 //! Against the real value of the same linear function (same trunk activations), the folded Q
