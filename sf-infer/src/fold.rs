@@ -18,7 +18,7 @@
 //!
 //! Folding costs `2·P·A·d·h` integer multiply-adds once per task, each two exact 32-bit
 //! products of a 31-bit coefficient (`fold_row`), with an exact `i128` fallback. `v` is stored
-//! in the kernel order of [`crate::kernel`], so decisions run the same loops as the layers.
+//! in the kernel order of `docs/KERNELS.md`, so decisions run the same loops as the layers.
 //!
 //! # Error
 //! Against the real value of the same linear function (same trunk activations), the folded Q
@@ -72,7 +72,7 @@ enum State {
 pub struct FoldedTask<const V: usize, const R: usize> {
     state: State,
     task: Task,
-    /// Row-major, each row in kernel order ([`crate::kernel`]), 4-byte aligned.
+    /// Row-major, each row in kernel order (`docs/KERNELS.md`), 4-byte aligned.
     v: Wide<V>,
     bias: [i64; R],
     exp: [i8; R],

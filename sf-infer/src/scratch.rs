@@ -9,7 +9,7 @@ pub(crate) struct Wide<const W: usize>(pub(crate) [i16; W]);
 
 /// Two int8 activation buffers of `W` bytes each, used in ping-pong through the layers, and
 /// one buffer of `W` int16 values for a layer's centred input in kernel order
-/// ([`crate::kernel`]).
+/// (`docs/KERNELS.md`).
 ///
 /// RAM: [`Scratch::BYTES`] = [`scratch_bytes`]`(W)`, about `4·W` bytes. `W` must be at least the
 /// model's widest layer, counting the input layer ([`crate::Model::scratch_width`]); otherwise
