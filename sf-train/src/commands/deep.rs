@@ -4,12 +4,13 @@ use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use sf_train::deep::config::TrainConfig;
+use sf_train::deep::config::{Backend, TrainConfig};
 use sf_train::deep::eval::evaluate;
 use sf_train::deep::sfdqn::{one_hot, Objective, Settle, Trainer};
 use sf_train::reacher::config::{FEATURES, TEST_TARGETS};
 
 use super::progress::{loss, Progress};
+use super::reacher::SpeedBackend;
 
 /// Steps (or updates) between two plain progress lines when stderr is not a terminal: every
 /// 10 000, or a twentieth of a shorter run.
@@ -243,5 +244,56 @@ pub fn results(
         );
     }
     println!("mean normalized zero-shot GPI return: {:.3} ± {:.3} over {} seeds", r.mean, r.std, seeds.len());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `reacher speed`: updates per second of one backend, on one thread.
+pub fn speed(
+    config: &Path,
+    backend: SpeedBackend,
+    updates: usize,
+    task: usize,
+    fill: usize,
+    record: Option<&Path>,
+    json: bool,
+) -> anyhow::Result<ExitCode> {
+    single_thread();
+    let mut cfg = load_config(config, None)?;
+    cfg.backend = match backend {
+        SpeedBackend::Fast => Backend::Fast,
+        SpeedBackend::Candle => Backend::Candle,
+    };
+    anyhow::ensure!(fill >= cfg.batch, "--fill {fill}: at least a batch of {} transitions", cfg.batch);
+    // Nothing is written into this directory: no checkpoint is taken.
+    let scratch = std::env::temp_dir().join(format!("sf-speed-{}", std::process::id()));
+    let mut t = Trainer::new(cfg, Objective::train_targets(), &scratch, String::new())?;
+    anyhow::ensure!(task < 4, "--task {task}: the SF-DQN run has tasks 0..=3");
+    let used = t.backend();
+    t.prefill_random(fill)?;
+    if let Some(path) = record {
+        anyhow::ensure!(used == "fast", "--record needs the fast update; this network uses {used}");
+        let rec = t.update_record(task)?;
+        std::fs::write(path, serde_json::to_vec(&rec)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    for _ in 0..200 {
+        t.update_once(task)?;
+    }
+    let started = std::time::Instant::now();
+    let mut last = 0.0;
+    for _ in 0..updates {
+        last = t.update_once(task)?;
+    }
+    let secs = started.elapsed().as_secs_f64();
+    let rate = updates as f64 / secs;
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"backend": used, "updates": updates, "seconds": secs, "updates_per_s": rate,
+                "task": task, "last_loss": last})
+        );
+    } else {
+        println!("{used}: {updates} updates in {secs:.2} s = {rate:.0} updates/s (task {task}, last loss {last:.3e})");
+    }
     Ok(ExitCode::SUCCESS)
 }

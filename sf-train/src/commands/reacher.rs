@@ -10,6 +10,15 @@ use sf_train::reacher::config::ReacherConfig;
 use sf_train::reacher::render::render_png;
 use sf_train::reacher::rollout::{record, ScriptedPolicy};
 
+/// The update `reacher speed` times.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SpeedBackend {
+    /// `deep::fastmlp`.
+    Fast,
+    /// candle's autograd and AdamW.
+    Candle,
+}
+
 #[derive(Subcommand)]
 pub enum ReacherCmd {
     /// Train SF-DQN on the four training targets in sequence.
@@ -107,6 +116,32 @@ pub enum ReacherCmd {
         #[arg(long)]
         quiet: bool,
     },
+    /// Time SF-DQN gradient updates on one thread (bench/train_speed.sh): a replay buffer of
+    /// random-action transitions, then `--updates` updates on task `--task` (policies 0..=task).
+    Speed {
+        /// TOML hyper-parameters (batch, widths, layout, heads).
+        #[arg(long, default_value = "configs/reacher.toml")]
+        config: PathBuf,
+        /// Which update: fast or candle (the reference).
+        #[arg(long, value_enum, default_value_t = SpeedBackend::Fast)]
+        backend: SpeedBackend,
+        /// Timed updates (after 200 untimed ones).
+        #[arg(long, default_value_t = 5000, value_parser = super::positive)]
+        updates: usize,
+        /// Training task; 3 trains all four policies.
+        #[arg(long, default_value_t = 3)]
+        task: usize,
+        /// Random-action transitions in the replay buffer.
+        #[arg(long, default_value_t = 20_000, value_parser = super::positive)]
+        fill: usize,
+        /// Also write one update's weights, batch, loss and gradient as JSON here (for
+        /// `bench/torch_sfdqn.py --check`).
+        #[arg(long)]
+        record: Option<PathBuf>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// The DQN baseline on one target, same budget and width: the normalization's 1.
     Dqn {
         /// Target index 0..=11 (the same index as `rollout --target`).
@@ -185,6 +220,9 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
         }
         ReacherCmd::Settle { run, out, updates, targets, quiet } => {
             return super::deep::settle(&run, &out, updates, targets, quiet)
+        }
+        ReacherCmd::Speed { config, backend, updates, task, fill, record, json } => {
+            return super::deep::speed(&config, backend, updates, task, fill, record.as_deref(), json)
         }
         ReacherCmd::Dqn { target, config, out, seed, quiet } => {
             return super::deep::dqn(target, &config, &out, seed, quiet)

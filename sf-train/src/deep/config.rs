@@ -28,6 +28,22 @@ pub enum Head {
     Dueling,
 }
 
+/// Which code computes the gradient updates.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backend {
+    /// The hand-written update of `deep::fastmlp` (same math, several times faster); networks it
+    /// does not implement (dueling heads, double targets) fall back to candle by themselves.
+    #[default]
+    Fast,
+    /// The candle autograd path: the reference the fast one is tested against.
+    Candle,
+}
+
+fn is_fast(b: &Backend) -> bool {
+    *b == Backend::Fast
+}
+
 /// Hyper-parameters of SF-DQN (and of the DQN baseline, which uses the same budget and width).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -73,6 +89,9 @@ pub struct TrainConfig {
     /// bootstrapped from it. Omitted: both from the target network, as SFDQN.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub double_target: bool,
+    /// The update's implementation. Omitted: fast (with its own fallback to candle).
+    #[serde(default, skip_serializing_if = "is_fast")]
+    pub backend: Backend,
     /// Evaluate every this many environment steps.
     pub eval_every: usize,
     /// Episodes per evaluation.
@@ -107,6 +126,7 @@ impl Default for TrainConfig {
             layout: Layout::Shared,
             head: Head::Plain,
             double_target: false,
+            backend: Backend::Fast,
             eval_every: 10_000,
             eval_episodes: 8,
             checkpoint_every: 10_000,

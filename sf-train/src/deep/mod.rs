@@ -5,6 +5,7 @@ pub mod average;
 pub mod checkpoint;
 pub mod config;
 pub mod eval;
+pub mod fastmlp;
 pub mod net;
 pub mod policy;
 pub mod replay;

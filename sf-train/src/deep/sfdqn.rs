@@ -20,8 +20,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::checkpoint::{self, EvalPoint, Meta};
-use super::config::TrainConfig;
+use super::config::{Backend, TrainConfig};
 use super::eval::mean_return;
+use super::fastmlp::{self, FastSf};
 use super::net::{all_finite, copy_vars, seeded_init, NetShape, SfNet};
 use super::policy::{gpi_argmax, SfPolicy};
 use super::replay::{Batch, Replay};
@@ -106,6 +107,9 @@ pub struct Trainer {
     target: VarMap,
     target_net: SfNet,
     opt: AdamW,
+    /// The fast update, when the network is one it implements; then it owns the weights and
+    /// `online`/`target` are brought up to date (`sync_vars`) only where they are read.
+    fast: Option<FastSf>,
     replay: Replay,
     rng: ChaCha8Rng,
     env: Reacher,
@@ -164,9 +168,14 @@ impl Trainer {
             online.all_vars(),
             ParamsAdamW { lr: cfg.lr, weight_decay: 0.0, ..ParamsAdamW::default() },
         )?;
+        let fast = match (cfg.backend, fastmlp::unsupported(&shape, cfg.double_target)) {
+            (Backend::Fast, None) => Some(FastSf::from_vars(&shape, &tasks, &online, &target)?),
+            _ => None,
+        };
         let mut env = Reacher::new(cfg.reacher.clone()).map_err(anyhow::Error::msg)?;
         let obs = env.reset(episode_seed(cfg.seed, 0));
         Ok(Trainer {
+            fast,
             replay: Replay::new(cfg.replay, features),
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
             cfg,
@@ -218,6 +227,9 @@ impl Trainer {
         let mut t = Trainer::new(meta.config.clone(), objective, run, command)?;
         t.online.load(dir.join("online.safetensors"))?;
         t.target.load(dir.join("target.safetensors"))?;
+        if t.fast.is_some() {
+            t.fast = Some(FastSf::from_vars(&t.shape, &t.tasks, &t.online, &t.target)?);
+        }
         let replay = dir.join(checkpoint::REPLAY_FILE);
         if replay.exists() {
             t.replay = Replay::load(&replay, t.cfg.replay, t.shape.features)?;
@@ -265,18 +277,24 @@ impl Trainer {
         if self.rng.random::<f64>() < self.cfg.epsilon_train {
             return Ok(self.rng.random_range(0..ACTIONS));
         }
-        let x = Tensor::from_vec(
-            self.obs.iter().map(|&v| v as f32).collect::<Vec<_>>(),
-            (1, OBS_DIM),
-            &Device::Cpu,
-        )?;
-        let psi: Vec<f32> = self.net.forward(&x)?.flatten_all()?.to_vec1()?;
         let i = self.task();
+        let obs: Vec<f32> = self.obs.iter().map(|&v| v as f32).collect();
+        let psi: Vec<f32> = match &self.fast {
+            Some(f) => f.psi(&obs, i),
+            None => self
+                .net
+                .forward(&Tensor::from_vec(obs, (1, OBS_DIM), &Device::Cpu)?)?
+                .flatten_all()?
+                .to_vec1()?,
+        };
         Ok(gpi_argmax(&psi, ACTIONS, self.shape.features, &self.tasks[i], 0..=i).1)
     }
 
     fn update(&mut self, task: usize) -> anyhow::Result<f64> {
         let batch = self.replay.sample(self.cfg.batch, &mut self.rng);
+        if self.fast.is_some() {
+            return self.descend_fast(&batch, task + 1, None, self.cfg.lr_at(self.step));
+        }
         let next = obs_tensor(&batch.next_obs)?;
         let next_psi = self.target_net.forward(&next)?.detach();
         let boot = self.training_bootstrap(&next, &next_psi)?;
@@ -300,19 +318,7 @@ impl Trainer {
     /// One semi-gradient step on `(ψ̂_j(s, a) − φ − γ boot_j)²` over the first `active`
     /// policies, `boot` being `[B, P, d]`; syncs the target network on its period.
     fn descend(&mut self, batch: &Batch, boot: &Tensor, active: usize, lr: f64) -> anyhow::Result<f64> {
-        let (b, p, d) = (batch.action.len(), self.shape.policies, self.shape.features);
-        let dev = Device::Cpu;
-        let obs = obs_tensor(&batch.obs)?;
-        let phi = Tensor::from_slice(&batch.phi, (b, 1, d), &dev)?;
-        let act = Tensor::from_slice(&batch.action, (b, 1, 1, 1), &dev)?
-            .broadcast_as((b, p, 1, d))?
-            .contiguous()?;
-        let pred = self.net.forward(&obs)?.gather(&act, 2)?.squeeze(2)?;
-        let y = phi.broadcast_add(&(boot * self.cfg.gamma)?)?;
-        let mask: Vec<f32> = (0..p).map(|j| if j < active { 1.0 } else { 0.0 }).collect();
-        let mask = Tensor::from_vec(mask, (1, p, 1), &dev)?;
-        let err = (pred - y)?.sqr()?.broadcast_mul(&mask)?;
-        let mut loss = (err.sum_all()? / (b * active * d) as f64)?;
+        let mut loss = self.candle_loss(batch, boot, active)?;
         if self.poison_at_update == Some(self.updates) {
             loss = (loss * f64::NAN)?;
         }
@@ -327,6 +333,64 @@ impl Trainer {
             copy_vars(&self.online, &self.target)?;
         }
         Ok(value)
+    }
+
+    /// The loss of [`Trainer::descend`] as a candle graph over the online variables.
+    fn candle_loss(&self, batch: &Batch, boot: &Tensor, active: usize) -> candle_core::Result<Tensor> {
+        let (b, p, d) = (batch.action.len(), self.shape.policies, self.shape.features);
+        let dev = Device::Cpu;
+        let obs = obs_tensor(&batch.obs)?;
+        let phi = Tensor::from_slice(&batch.phi, (b, 1, d), &dev)?;
+        let act = Tensor::from_slice(&batch.action, (b, 1, 1, 1), &dev)?
+            .broadcast_as((b, p, 1, d))?
+            .contiguous()?;
+        let pred = self.net.forward(&obs)?.gather(&act, 2)?.squeeze(2)?;
+        let y = phi.broadcast_add(&(boot * self.cfg.gamma)?)?;
+        let mask: Vec<f32> = (0..p).map(|j| if j < active { 1.0 } else { 0.0 }).collect();
+        let mask = Tensor::from_vec(mask, (1, p, 1), &dev)?;
+        let err = (pred - y)?.sqr()?.broadcast_mul(&mask)?;
+        err.sum_all()? / (b * active * d) as f64
+    }
+
+    /// [`Trainer::descend`] by the fast update; `frozen` fixes the bootstrap actions (`[B][P]`).
+    fn descend_fast(
+        &mut self,
+        batch: &Batch,
+        active: usize,
+        frozen: Option<&[u32]>,
+        lr: f64,
+    ) -> anyhow::Result<f64> {
+        let poison = self.poison_at_update == Some(self.updates);
+        let Some(f) = self.fast.as_mut() else { anyhow::bail!("the fast update is not in use") };
+        let mut value = f64::from(f.loss(batch, active, self.cfg.gamma, frozen));
+        if poison {
+            value *= f64::NAN;
+        }
+        if !value.is_finite() {
+            return Err(self.non_finite("loss").into());
+        }
+        f.descend(lr);
+        self.updates += 1;
+        if self.updates % self.cfg.target_sync == 0 {
+            f.sync_target();
+        }
+        Ok(value)
+    }
+
+    /// Brings the candle `VarMap`s up to date with the fast update's weights (a no-op without
+    /// it): everything that reads or writes weights by name goes through them.
+    fn sync_vars(&self) -> anyhow::Result<()> {
+        match &self.fast {
+            Some(f) => f.write_vars(&self.online, &self.target),
+            None => Ok(()),
+        }
+    }
+
+    fn weights_finite(&self) -> anyhow::Result<bool> {
+        match &self.fast {
+            Some(f) => Ok(f.all_finite()),
+            None => Ok(all_finite(&self.online)?),
+        }
     }
 
     /// Settling: policy evaluation of the finished run's policies. With [`Settle::Frozen`] each
@@ -356,6 +420,7 @@ impl Trainer {
             self.cfg.batch
         );
         let (b, p, d) = (self.cfg.batch, self.shape.policies, self.shape.features);
+        self.sync_vars()?;
         let frozen = match targets {
             Settle::Frozen => self.greedy_next_actions()?,
             Settle::Moving => Vec::new(),
@@ -363,6 +428,18 @@ impl Trainer {
         for u in 0..updates {
             let idx = self.replay.sample_indices(b, &mut self.rng);
             let batch = self.replay.gather(&idx);
+            let lr = self.cfg.lr * (1.0 - u as f64 / updates as f64);
+            if self.fast.is_some() {
+                let a: Option<Vec<u32>> = match targets {
+                    Settle::Frozen => {
+                        Some(idx.iter().flat_map(|&i| frozen[i * p..(i + 1) * p].iter().copied()).collect())
+                    }
+                    Settle::Moving => None,
+                };
+                let l = self.descend_fast(&batch, p, a.as_deref(), lr)?;
+                progress(u + 1, l);
+                continue;
+            }
             let next = obs_tensor(&batch.next_obs)?;
             let next_psi = self.target_net.forward(&next)?.detach();
             let boot = match targets {
@@ -376,11 +453,10 @@ impl Trainer {
                 }
                 Settle::Moving => self.training_bootstrap(&next, &next_psi)?,
             };
-            let lr = self.cfg.lr * (1.0 - u as f64 / updates as f64);
             let l = self.descend(&batch, &boot, p, lr)?;
             progress(u + 1, l);
         }
-        if !all_finite(&self.online)? {
+        if !self.weights_finite()? {
             return Err(self.non_finite("weights").into());
         }
         Ok(())
@@ -389,6 +465,7 @@ impl Trainer {
     /// `argmax_a ψ̂_j(s', a)ᵀ w_j` by the online network for every next state of the replay
     /// buffer, `[len, P]` row-major.
     fn greedy_next_actions(&self) -> anyhow::Result<Vec<u32>> {
+        self.sync_vars()?;
         let w = self.task_weights()?;
         let mut out = Vec::with_capacity(self.replay.len() * self.shape.policies);
         for rows in self.replay.next_observations().chunks(4096 * OBS_DIM) {
@@ -396,6 +473,99 @@ impl Trainer {
             out.extend(greedy(&psi, &w)?.flatten_all()?.to_vec1::<u32>()?);
         }
         Ok(out)
+    }
+
+    /// Which update is in use: "fast" or "candle" (configured, or the fallback).
+    pub fn backend(&self) -> &'static str {
+        if self.fast.is_some() {
+            "fast"
+        } else {
+            "candle"
+        }
+    }
+
+    /// Adds `n` transitions of uniformly random actions to the replay buffer, with no updates
+    /// (for benchmarks and tests: a buffer to sample from without training).
+    pub fn prefill_random(&mut self, n: usize) -> anyhow::Result<()> {
+        let mut phi = [0.0; FEATURES];
+        for _ in 0..n {
+            let a = self.rng.random_range(0..ACTIONS);
+            let (next, done) = self.env.step(a, &mut phi);
+            anyhow::ensure!(
+                phi.iter().chain(&next).all(|x| x.is_finite()),
+                "the reacher gave a non-finite step"
+            );
+            let f = self.features(&phi);
+            self.replay.push(&self.obs, a, &f, &next);
+            self.obs = if done {
+                self.env.reset(episode_seed(self.cfg.seed, self.replay.len() as u64))
+            } else {
+                next
+            };
+        }
+        Ok(())
+    }
+
+    /// One gradient update exactly as training takes it on task `task` (policies `0..=task`
+    /// trained), returning the loss.
+    pub fn update_once(&mut self, task: usize) -> anyhow::Result<f64> {
+        anyhow::ensure!(task < self.tasks.len(), "task {task}: this run has {} tasks", self.tasks.len());
+        anyhow::ensure!(
+            self.replay.len() >= self.cfg.batch,
+            "the replay buffer holds {} transitions, fewer than a batch of {}",
+            self.replay.len(),
+            self.cfg.batch
+        );
+        self.update(task)
+    }
+
+    /// One minibatch with the weights before and after one update on task `task`, the loss and
+    /// the gradient, all in the checkpoint's names and `[out][in]` layouts, as JSON: the input of
+    /// `bench/torch_sfdqn.py --check`, which recomputes them with PyTorch.
+    pub fn update_record(&mut self, task: usize) -> anyhow::Result<serde_json::Value> {
+        anyhow::ensure!(task < self.tasks.len(), "task {task}: this run has {} tasks", self.tasks.len());
+        let active = task + 1;
+        let weights = |vars: &VarMap| -> anyhow::Result<serde_json::Value> {
+            let data = vars.data().lock().map_err(|_| anyhow::anyhow!("poisoned var map"))?;
+            let mut m = serde_json::Map::new();
+            for (name, var) in data.iter() {
+                let t = var.as_tensor();
+                m.insert(
+                    name.clone(),
+                    serde_json::json!({"shape": t.dims(), "data": t.flatten_all()?.to_vec1::<f32>()?}),
+                );
+            }
+            Ok(serde_json::Value::Object(m))
+        };
+        self.sync_vars()?;
+        let (online, target) = (weights(&self.online)?, weights(&self.target)?);
+        let batch = self.replay.sample(self.cfg.batch, &mut self.rng);
+        let lr = self.cfg.lr_at(self.step);
+        let (loss, grad) = match self.fast.as_mut() {
+            Some(f) => {
+                let loss = f.loss(&batch, active, self.cfg.gamma, None);
+                let grad: serde_json::Map<String, serde_json::Value> =
+                    f.gradient().into_iter().map(|(n, g)| (n, serde_json::json!(g))).collect();
+                (f64::from(loss), serde_json::Value::Object(grad))
+            }
+            None => anyhow::bail!("the update record is written by the fast update (backend = \"fast\")"),
+        };
+        self.descend_fast(&batch, active, None, lr)?;
+        self.sync_vars()?;
+        let after = weights(&self.online)?;
+        Ok(serde_json::json!({
+            "shape": self.shape,
+            "gamma": self.cfg.gamma,
+            "lr": lr,
+            "active": active,
+            "tasks": self.tasks,
+            "batch": {"obs": batch.obs, "action": batch.action, "phi": batch.phi, "next_obs": batch.next_obs},
+            "online": online,
+            "target": target,
+            "loss": loss,
+            "grad": grad,
+            "online_after": after,
+        }))
     }
 
     /// Writes later checkpoints into `run` instead of the directory the trainer came from.
@@ -409,6 +579,7 @@ impl Trainer {
 
     /// The current network as f32 arrays.
     pub fn policy(&self) -> anyhow::Result<SfPolicy> {
+        self.sync_vars()?;
         SfPolicy::from_vars(&self.online, &self.shape)
     }
 
@@ -435,6 +606,7 @@ impl Trainer {
 
     /// Writes a checkpoint now.
     pub fn checkpoint(&mut self, started: Instant) -> anyhow::Result<PathBuf> {
+        self.sync_vars()?;
         let meta = Meta {
             kind: self.kind.into(),
             shape: self.shape.clone(),
@@ -493,11 +665,16 @@ impl Trainer {
                 }
             }
             if self.poison_weights_at_step == Some(self.step) {
-                if let Some(v) = self.online.all_vars().first() {
-                    v.set(&(v.as_tensor() * f64::NAN)?)?;
+                match self.fast.as_mut() {
+                    Some(f) => f.poison(),
+                    None => {
+                        if let Some(v) = self.online.all_vars().first() {
+                            v.set(&(v.as_tensor() * f64::NAN)?)?;
+                        }
+                    }
                 }
             }
-            if self.step % 1000 == 0 && !all_finite(&self.online)? {
+            if self.step % 1000 == 0 && !self.weights_finite()? {
                 return Err(self.non_finite("weights").into());
             }
             if self.step % self.cfg.eval_every == 0 || self.step == total {
@@ -570,6 +747,133 @@ mod tests {
         assert_eq!(double, vec![vec![vec![4., 3.], vec![5., 6.]]]);
         let single = bootstrap(&eval, &eval, &w).unwrap().to_vec3::<f32>().unwrap();
         assert_eq!(single, vec![vec![vec![7., 1.], vec![1., 8.]]]);
+    }
+
+    fn trainer(backend: Backend, layout: crate::deep::config::Layout, name: &str) -> (Trainer, PathBuf) {
+        let cfg = TrainConfig { target_sync: 100, backend, layout, ..TrainConfig::default() };
+        let dir = std::env::temp_dir().join(format!("sf-fast-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+        t.prefill_random(3000).unwrap();
+        (t, dir)
+    }
+
+    fn vars_of(vars: &VarMap) -> std::collections::BTreeMap<String, Vec<f32>> {
+        let data = vars.data().lock().unwrap();
+        data.iter()
+            .map(|(n, v)| (n.clone(), v.as_tensor().flatten_all().unwrap().to_vec1().unwrap()))
+            .collect()
+    }
+
+    fn max_abs_diff(a: &VarMap, b: &VarMap) -> f32 {
+        let (a, b) = (vars_of(a), vars_of(b));
+        assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+        a.iter().flat_map(|(n, x)| x.iter().zip(&b[n]).map(|(x, y)| (x - y).abs())).fold(0.0, f32::max)
+    }
+
+    /// The fast update against the candle one from the same seed: same batches (the replay and
+    /// the RNG are shared code), 150 updates on task 0, 150 on task 1 and 300 on task 3, target
+    /// syncs every 100. Returns the largest weight difference and the largest loss difference.
+    fn fast_against_candle(layout: crate::deep::config::Layout, name: &str) -> (f32, f64) {
+        let (mut c, dc) = trainer(Backend::Candle, layout, &format!("{name}-c"));
+        let (mut f, df) = trainer(Backend::Fast, layout, &format!("{name}-f"));
+        assert_eq!((c.backend(), f.backend()), ("candle", "fast"));
+        assert_eq!(max_abs_diff(&c.online, &f.online), 0.0, "the two start from different weights");
+        let mut loss_diff = 0.0f64;
+        for (task, n) in [(0, 150), (1, 150), (3, 300)] {
+            for _ in 0..n {
+                let (lc, lf) = (c.update_once(task).unwrap(), f.update_once(task).unwrap());
+                loss_diff = loss_diff.max((lc - lf).abs() / lc.abs().max(1e-6));
+            }
+        }
+        f.sync_vars().unwrap();
+        let w = max_abs_diff(&c.online, &f.online).max(max_abs_diff(&c.target, &f.target));
+        // The weights did move: the comparison is not between two untouched networks.
+        let (fresh, dn) = trainer(Backend::Candle, layout, &format!("{name}-n"));
+        let moved = max_abs_diff(&c.online, &fresh.online);
+        assert!(moved > 0.05, "600 updates moved the weights by only {moved}");
+        for d in [dc, df, dn] {
+            let _ = std::fs::remove_dir_all(d);
+        }
+        (w, loss_diff)
+    }
+
+    #[test]
+    fn the_fast_update_follows_the_candle_update_for_600_updates_shared_trunk() {
+        let (w, l) = fast_against_candle(crate::deep::config::Layout::Shared, "shared");
+        eprintln!("shared: max |Δθ| = {w:.3e}, max relative |Δloss| = {l:.3e}");
+        assert!(w < 1e-4, "weights differ by {w} after 600 updates");
+        assert!(l < 1e-4, "losses differ by {l} (relative)");
+    }
+
+    #[test]
+    fn the_fast_update_follows_the_candle_update_for_600_updates_per_policy_trunks() {
+        let (w, l) = fast_against_candle(crate::deep::config::Layout::PerPolicy, "perpolicy");
+        eprintln!("per-policy: max |Δθ| = {w:.3e}, max relative |Δloss| = {l:.3e}");
+        assert!(w < 1e-4, "weights differ by {w} after 600 updates");
+        assert!(l < 1e-4, "losses differ by {l} (relative)");
+    }
+
+    #[test]
+    fn the_fast_gradient_equals_candles_autograd_with_and_without_fma() {
+        for layout in [crate::deep::config::Layout::Shared, crate::deep::config::Layout::PerPolicy] {
+            let (mut c, dir) = trainer(Backend::Candle, layout, "grad");
+            // Move the weights off their initial values, and the target network off the online one.
+            for _ in 0..150 {
+                c.update_once(1).unwrap();
+            }
+            let batch = c.replay.sample(c.cfg.batch, &mut c.rng);
+            for active in [1, 2, 4] {
+                let next = obs_tensor(&batch.next_obs).unwrap();
+                let next_psi = c.target_net.forward(&next).unwrap().detach();
+                let boot = c.training_bootstrap(&next, &next_psi).unwrap();
+                let loss = c.candle_loss(&batch, &boot, active).unwrap();
+                let grads = loss.backward().unwrap();
+                let want_loss = loss.to_scalar::<f32>().unwrap();
+                let data = c.online.data().lock().unwrap().clone();
+                for fma in [true, false] {
+                    let mut f = FastSf::from_vars(&c.shape, &c.tasks, &c.online, &c.target).unwrap();
+                    if !fma {
+                        f = f.without_fma();
+                    }
+                    let got_loss = f.loss(&batch, active, c.cfg.gamma, None);
+                    assert!(
+                        (got_loss - want_loss).abs() <= 1e-6 * want_loss.abs(),
+                        "loss {got_loss} vs {want_loss}"
+                    );
+                    let mut gmax = 0.0f32;
+                    let mut worst = 0.0f32;
+                    for (name, g) in f.gradient() {
+                        let want: Vec<f32> = match grads.get(data[&name].as_tensor()) {
+                            Some(t) => t.flatten_all().unwrap().to_vec1().unwrap(),
+                            None => vec![0.0; g.len()],
+                        };
+                        for (x, y) in g.iter().zip(&want) {
+                            gmax = gmax.max(y.abs());
+                            worst = worst.max((x - y).abs());
+                        }
+                    }
+                    assert!(gmax > 0.0);
+                    assert!(
+                        worst <= 1e-5 * gmax,
+                        "{layout:?}, {active} policies, fma {fma}: |Δg| {worst} of {gmax}"
+                    );
+                }
+            }
+            let _ = std::fs::remove_dir_all(dir);
+        }
+    }
+
+    #[test]
+    fn dueling_heads_and_double_targets_fall_back_to_candle() {
+        for cfg in [
+            TrainConfig { head: crate::deep::config::Head::Dueling, ..TrainConfig::default() },
+            TrainConfig { double_target: true, ..TrainConfig::default() },
+        ] {
+            let dir = std::env::temp_dir().join(format!("sf-fallback-{}", std::process::id()));
+            let t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+            assert_eq!(t.backend(), "candle");
+        }
     }
 
     #[test]
