@@ -108,12 +108,13 @@ def bench(args):
 
     for u in range(200):
         update(u)
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.thread_time()
     for u in range(args.updates):
         loss = update(u)
-    secs = time.perf_counter() - start
+    secs, cpu = time.perf_counter() - start, time.thread_time() - cpu_start
     print(json.dumps({"backend": f"torch {torch.__version__} adam={args.adam}", "updates": args.updates,
-                      "seconds": secs, "updates_per_s": args.updates / secs, "task": args.task,
+                      "seconds": secs, "updates_per_s": args.updates / secs, "cpu_seconds": cpu,
+                      "updates_per_cpu_s": args.updates / cpu, "task": args.task,
                       "last_loss": loss.item(), "threads": torch.get_num_threads()}))
 
 
@@ -137,16 +138,29 @@ def load_net(rec, which):
     return net
 
 
-def named_grads(net, s):
-    """The gradient (or, with .data, the weights) of `net` in the checkpoint's names."""
+def named(net, s, grad):
+    """The weights (or, with `grad`, their gradient) of `net` in the checkpoint's names."""
+    pick = (lambda t: t.grad) if grad else (lambda t: t.detach())
     out = {}
     rows = s["actions"] * s["features"]
     for l in range(len(s["hidden"])):
-        out[f"trunk0.{l}.weight"] = net.trunk[2 * l].weight
-        out[f"trunk0.{l}.bias"] = net.trunk[2 * l].bias
+        out[f"trunk0.{l}.weight"] = pick(net.trunk[2 * l].weight)
+        out[f"trunk0.{l}.bias"] = pick(net.trunk[2 * l].bias)
+    heads_w, heads_b = pick(net.heads.weight), pick(net.heads.bias)
     for j in range(s["policies"]):
-        out[f"head{j}.weight"] = net.heads.weight[j * rows:(j + 1) * rows]
-        out[f"head{j}.bias"] = net.heads.bias[j * rows:(j + 1) * rows]
+        out[f"head{j}.weight"] = heads_w[j * rows:(j + 1) * rows]
+        out[f"head{j}.bias"] = heads_b[j * rows:(j + 1) * rows]
+    return out
+
+
+def named_to_params(net, s, arrays):
+    """Named [out][in] arrays (checkpoint layout) as tensors shaped like net.parameters()."""
+    t = {n: torch.tensor(a, dtype=torch.float32) for n, a in arrays.items()}
+    out = []
+    for l in range(len(s["hidden"])):
+        out += [t[f"trunk0.{l}.weight"].view_as(net.trunk[2 * l].weight), t[f"trunk0.{l}.bias"]]
+    out.append(torch.cat([t[f"head{j}.weight"] for j in range(s["policies"])]).view_as(net.heads.weight))
+    out.append(torch.cat([t[f"head{j}.bias"] for j in range(s["policies"])]))
     return out
 
 
@@ -163,23 +177,29 @@ def check(args):
     action = torch.tensor(bt["action"], dtype=torch.int64)
     w = torch.tensor(rec["tasks"], dtype=torch.float32)
     opt = torch.optim.Adam(online.parameters(), lr=rec["lr"], betas=(0.9, 0.999), eps=1e-8)
+    if rec.get("adam"):
+        # Continue Rust's Adam: its step count and moments, in torch's parameter layout.
+        m, v = (named_to_params(online, s, rec["adam"][k]) for k in ("m", "v"))
+        for p_, m_, v_ in zip(online.parameters(), m, v):
+            opt.state[p_] = {"step": torch.tensor(float(rec["adam"]["step"])), "exp_avg": m_, "exp_avg_sq": v_}
     loss = sf_loss(online, target, w, obs, action, phi, next_obs, rec["active"], rec["gamma"])
     opt.zero_grad()
     loss.backward()
     worst = {}
-    worst["loss (relative)"] = abs(float(loss) - rec["loss"]) / max(abs(rec["loss"]), 1e-12)
-    params = named_grads(online, s)
+    worst["loss (relative)"] = abs(loss.item() - rec["loss"]) / max(abs(rec["loss"]), 1e-12)
+    grads = named(online, s, grad=True)
     gmax = max(max(abs(x) for x in g) for g in rec["grad"].values())
     worst["gradient (max abs diff / max |g|)"] = max(
-        (params[n].grad.flatten() - torch.tensor(g)).abs().max().item() for n, g in rec["grad"].items()) / gmax
+        (grads[n].flatten() - torch.tensor(g)).abs().max().item() for n, g in rec["grad"].items()) / gmax
     opt.step()
-    after = named_grads(online, s)
+    after = named(online, s, grad=False)
     worst["weights after one Adam step (max abs diff)"] = max(
-        (after[n].detach().flatten() - tensor(e).flatten()).abs().max().item()
+        (after[n].flatten() - tensor(e).flatten()).abs().max().item()
         for n, e in rec["online_after"].items())
     failed = False
-    print(f"torch check: loss rust {rec['loss']:.9g} torch {float(loss):.9g}; max |grad| {gmax:.3g}; "
-          f"{rec['active']} policies, batch {b}")
+    step = rec["adam"]["step"] + 1 if rec.get("adam") else 1
+    print(f"torch check: loss rust {rec['loss']:.9g} torch {loss.item():.9g}; max |grad| {gmax:.3g}; "
+          f"{rec['active']} policies, batch {b}, Adam step {step}")
     for what, v in worst.items():
         ok = v <= args.tol
         failed |= not ok

@@ -270,30 +270,49 @@ pub fn speed(
     anyhow::ensure!(task < 4, "--task {task}: the SF-DQN run has tasks 0..=3");
     let used = t.backend();
     t.prefill_random(fill)?;
-    if let Some(path) = record {
+    if record.is_some() {
         anyhow::ensure!(used == "fast", "--record needs the fast update; this network uses {used}");
-        let rec = t.update_record(task)?;
-        std::fs::write(path, serde_json::to_vec(&rec)?)
-            .with_context(|| format!("writing {}", path.display()))?;
     }
     for _ in 0..200 {
         t.update_once(task)?;
     }
+    if let Some(path) = record {
+        // After 200 updates: Adam's moments are warm and θ⁻ (synced every 1000) differs from θ,
+        // so the check sees both networks and the optimizer state at work.
+        let rec = t.update_record(task)?;
+        std::fs::write(path, serde_json::to_vec(&rec)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
     let started = std::time::Instant::now();
+    let cpu_start = thread_cpu_seconds();
     let mut last = 0.0;
     for _ in 0..updates {
         last = t.update_once(task)?;
     }
     let secs = started.elapsed().as_secs_f64();
+    let cpu = thread_cpu_seconds().zip(cpu_start).map(|(b, a)| b - a);
     let rate = updates as f64 / secs;
+    let cpu_rate = cpu.map(|c| updates as f64 / c);
     if json {
         println!(
             "{}",
             serde_json::json!({"backend": used, "updates": updates, "seconds": secs, "updates_per_s": rate,
-                "task": task, "last_loss": last})
+                "cpu_seconds": cpu, "updates_per_cpu_s": cpu_rate, "task": task, "last_loss": last})
         );
     } else {
-        println!("{used}: {updates} updates in {secs:.2} s = {rate:.0} updates/s (task {task}, last loss {last:.3e})");
+        let per_cpu = cpu_rate.map(|r| format!(", {r:.0} per CPU second")).unwrap_or_default();
+        println!(
+            "{used}: {updates} updates in {secs:.2} s = {rate:.0} updates/s{per_cpu} (task {task}, last loss {last:.3e})"
+        );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// CPU time of the calling thread from `/proc/thread-self/schedstat` (Linux), which leaves out
+/// time the scheduler gave to other processes: on a shared machine it is the steadier measure.
+/// `None` where the file is absent.
+fn thread_cpu_seconds() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
 }

@@ -125,7 +125,7 @@ pub enum ReacherCmd {
         /// Which update: fast or candle (the reference).
         #[arg(long, value_enum, default_value_t = SpeedBackend::Fast)]
         backend: SpeedBackend,
-        /// Timed updates (after 200 untimed ones).
+        /// Timed updates (after 200 untimed ones, and the recorded one).
         #[arg(long, default_value_t = 5000, value_parser = super::positive)]
         updates: usize,
         /// Training task; 3 trains all four policies.

@@ -399,7 +399,17 @@ impl FastSf {
         } else {
             backward_impl::<false>(self)
         }
-        let g = self.s.grad.clone();
+        self.named(&self.s.grad)
+    }
+
+    /// Adam's first and second moments in the checkpoint's names and layouts, and its step
+    /// count.
+    pub fn moments(&self) -> (Vec<(String, Vec<f32>)>, Vec<(String, Vec<f32>)>, i32) {
+        (self.named(&self.m), self.named(&self.v), self.step_t)
+    }
+
+    /// A flat parameter-shaped vector as named `[out][in]` arrays.
+    fn named(&self, g: &[f32]) -> Vec<(String, Vec<f32>)> {
         let mut out = Vec::new();
         for (name, d) in self.layers() {
             let mut w = vec![0.0; d.inputs * d.outputs];

@@ -519,8 +519,8 @@ impl Trainer {
         self.update(task)
     }
 
-    /// One minibatch with the weights before and after one update on task `task`, the loss and
-    /// the gradient, all in the checkpoint's names and `[out][in]` layouts, as JSON: the input of
+    /// One minibatch with the weights before and after one update on task `task`, the loss, the
+    /// gradient and Adam's moments before the step, all in the checkpoint's names and `[out][in]` layouts, as JSON: the input of
     /// `bench/torch_sfdqn.py --check`, which recomputes them with PyTorch.
     pub fn update_record(&mut self, task: usize) -> anyhow::Result<serde_json::Value> {
         anyhow::ensure!(task < self.tasks.len(), "task {task}: this run has {} tasks", self.tasks.len());
@@ -541,12 +541,20 @@ impl Trainer {
         let (online, target) = (weights(&self.online)?, weights(&self.target)?);
         let batch = self.replay.sample(self.cfg.batch, &mut self.rng);
         let lr = self.cfg.lr_at(self.step);
+        let named = |v: Vec<(String, Vec<f32>)>| -> serde_json::Value {
+            serde_json::Value::Object(v.into_iter().map(|(n, g)| (n, serde_json::json!(g))).collect())
+        };
+        let adam = match &self.fast {
+            Some(f) => {
+                let (m, v, t) = f.moments();
+                serde_json::json!({"step": t, "m": named(m), "v": named(v)})
+            }
+            None => serde_json::Value::Null,
+        };
         let (loss, grad) = match self.fast.as_mut() {
             Some(f) => {
                 let loss = f.loss(&batch, active, self.cfg.gamma, None);
-                let grad: serde_json::Map<String, serde_json::Value> =
-                    f.gradient().into_iter().map(|(n, g)| (n, serde_json::json!(g))).collect();
-                (f64::from(loss), serde_json::Value::Object(grad))
+                (f64::from(loss), named(f.gradient()))
             }
             None => anyhow::bail!("the update record is written by the fast update (backend = \"fast\")"),
         };
@@ -564,6 +572,7 @@ impl Trainer {
             "target": target,
             "loss": loss,
             "grad": grad,
+            "adam": adam,
             "online_after": after,
         }))
     }
