@@ -781,7 +781,7 @@ mod tests {
     }
 
     /// The fast update against the candle one from the same seed: same batches (the replay and
-    /// the RNG are shared code), 150 updates on task 0, 150 on task 1 and 300 on task 3, target
+    /// the RNG are shared code), 200 updates on task 0, 200 on task 1 and 600 on task 3, target
     /// syncs every 100. Returns the largest weight difference and the largest loss difference.
     fn fast_against_candle(layout: crate::deep::config::Layout, name: &str) -> (f32, f64) {
         let (mut c, dc) = trainer(Backend::Candle, layout, &format!("{name}-c"));
@@ -789,7 +789,7 @@ mod tests {
         assert_eq!((c.backend(), f.backend()), ("candle", "fast"));
         assert_eq!(max_abs_diff(&c.online, &f.online), 0.0, "the two start from different weights");
         let mut loss_diff = 0.0f64;
-        for (task, n) in [(0, 150), (1, 150), (3, 300)] {
+        for (task, n) in [(0, 200), (1, 200), (3, 600)] {
             for _ in 0..n {
                 let (lc, lf) = (c.update_once(task).unwrap(), f.update_once(task).unwrap());
                 loss_diff = loss_diff.max((lc - lf).abs() / lc.abs().max(1e-6));
@@ -800,7 +800,7 @@ mod tests {
         // The weights did move: the comparison is not between two untouched networks.
         let (fresh, dn) = trainer(Backend::Candle, layout, &format!("{name}-n"));
         let moved = max_abs_diff(&c.online, &fresh.online);
-        assert!(moved > 0.05, "600 updates moved the weights by only {moved}");
+        assert!(moved > 0.05, "1000 updates moved the weights by only {moved}");
         for d in [dc, df, dn] {
             let _ = std::fs::remove_dir_all(d);
         }
@@ -808,19 +808,21 @@ mod tests {
     }
 
     #[test]
-    fn the_fast_update_follows_the_candle_update_for_600_updates_shared_trunk() {
+    fn the_fast_update_follows_the_candle_update_for_1000_updates_shared_trunk() {
         let (w, l) = fast_against_candle(crate::deep::config::Layout::Shared, "shared");
         eprintln!("shared: max |Δθ| = {w:.3e}, max relative |Δloss| = {l:.3e}");
-        assert!(w < 1e-4, "weights differ by {w} after 600 updates");
-        assert!(l < 1e-4, "losses differ by {l} (relative)");
+        // Measured: 2e-6 and 7e-7; a real difference in the math shows at 1e-3 and more.
+        assert!(w < 2e-5, "weights differ by {w} after 1000 updates");
+        assert!(l < 1e-5, "losses differ by {l} (relative)");
     }
 
     #[test]
-    fn the_fast_update_follows_the_candle_update_for_600_updates_per_policy_trunks() {
+    fn the_fast_update_follows_the_candle_update_for_1000_updates_per_policy_trunks() {
         let (w, l) = fast_against_candle(crate::deep::config::Layout::PerPolicy, "perpolicy");
         eprintln!("per-policy: max |Δθ| = {w:.3e}, max relative |Δloss| = {l:.3e}");
-        assert!(w < 1e-4, "weights differ by {w} after 600 updates");
-        assert!(l < 1e-4, "losses differ by {l} (relative)");
+        // Measured: 2e-6 and 7e-7; a real difference in the math shows at 1e-3 and more.
+        assert!(w < 2e-5, "weights differ by {w} after 1000 updates");
+        assert!(l < 1e-5, "losses differ by {l} (relative)");
     }
 
     #[test]
