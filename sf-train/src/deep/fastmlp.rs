@@ -39,6 +39,9 @@ use super::config::{Head, Layout};
 use super::net::NetShape;
 use super::replay::Batch;
 
+/// Parameter-shaped arrays by checkpoint name (`trunk{t}.{l}.weight`, …), `[out][in]` layout.
+pub type Named = Vec<(String, Vec<f32>)>;
+
 /// Where one dense layer sits in the flat parameter vector.
 #[derive(Debug, Clone, Copy)]
 struct Dense {
@@ -393,7 +396,7 @@ impl FastSf {
 
     /// The gradient of the last loss, in the checkpoint's names and layouts (`[out][in]`), for
     /// comparisons with other implementations.
-    pub fn gradient(&mut self) -> Vec<(String, Vec<f32>)> {
+    pub fn gradient(&mut self) -> Named {
         if self.fma {
             fma::backward(self)
         } else {
@@ -404,12 +407,12 @@ impl FastSf {
 
     /// Adam's first and second moments in the checkpoint's names and layouts, and its step
     /// count.
-    pub fn moments(&self) -> (Vec<(String, Vec<f32>)>, Vec<(String, Vec<f32>)>, i32) {
+    pub fn moments(&self) -> (Named, Named, i32) {
         (self.named(&self.m), self.named(&self.v), self.step_t)
     }
 
     /// A flat parameter-shaped vector as named `[out][in]` arrays.
-    fn named(&self, g: &[f32]) -> Vec<(String, Vec<f32>)> {
+    fn named(&self, g: &[f32]) -> Named {
         let mut out = Vec::new();
         for (name, d) in self.layers() {
             let mut w = vec![0.0; d.inputs * d.outputs];
@@ -734,10 +737,9 @@ fn loss_impl<const F: bool>(
             let h = &hs[r * hw..(r + 1) * hw];
             let hn = &ht[r * hw..(r + 1) * hw];
             let a = batch.action[r] as usize;
-            for k in 0..d {
+            for (k, pk) in pred.iter_mut().enumerate() {
                 let row = a * d + k;
-                pred[k] =
-                    dot::<F>(&f.online[hd.w + row * hw..hd.w + (row + 1) * hw], h) + f.online[hd.b + row];
+                *pk = dot::<F>(&f.online[hd.w + row * hw..hd.w + (row + 1) * hw], h) + f.online[hd.b + row];
             }
             let next = match frozen {
                 Some(fr) => fr[r * p + j] as usize,
@@ -755,10 +757,9 @@ fn loss_impl<const F: bool>(
                     best
                 }
             };
-            for k in 0..d {
+            for (k, bk) in boot.iter_mut().enumerate() {
                 let row = next * d + k;
-                boot[k] =
-                    dot::<F>(&f.target[hd.w + row * hw..hd.w + (row + 1) * hw], hn) + f.target[hd.b + row];
+                *bk = dot::<F>(&f.target[hd.w + row * hw..hd.w + (row + 1) * hw], hn) + f.target[hd.b + row];
             }
             let e = &mut f.s.e[(r * p + j) * d..(r * p + j + 1) * d];
             for k in 0..d {
