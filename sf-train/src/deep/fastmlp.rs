@@ -17,14 +17,18 @@
 //!   exactly zero, so Adam leaves them (and their moments) exactly as they are, and skipping them
 //!   changes nothing.
 //! - **Candle's Adam, op for op.** The moment and parameter updates repeat candle's `AdamW`
-//!   (weight decay 0) f32 operation by operation, so given the same gradient they give the same
-//!   bits.
+//!   (weight decay 0) f32 operation by operation, except that subnormal moments and steps are
+//!   flushed to zero (see `descend_impl`: they cost microcode assists and cannot move a weight).
+//! - **Register-blocked products** for the trunk (forward and backward) and the greedy scores,
+//!   compiled for AVX2 + FMA when the CPU has them (checked at run time), plain otherwise.
 //!
 //! What differs from candle is the summation order inside dot products and matrix products (and
-//! FMA where the CPU has it), so the weights agree to rounding, not bit for bit; the tests bound
-//! the difference after hundreds of updates against the candle path, which stays as the
-//! reference (`backend = "candle"`) and is used for dueling heads and double targets, which this
-//! module does not implement.
+//! FMA where the CPU has it), so the weights agree to rounding, not bit for bit: after 1000
+//! updates across task changes and target syncs the largest weight difference is ~2e-6 (the
+//! tests in `sfdqn.rs` allow 2e-5). Over a whole run such differences grow as in any chaotic
+//! training, so a long run's checkpoint is not candle's, only as good. The candle path stays as
+//! the reference (`backend = "candle"`) and is what dueling heads and double targets use; this
+//! module does not implement them.
 //!
 //! Layout: parameters live in one flat vector, policy by policy, so the active ones are a
 //! prefix. Trunk weights are stored transposed (`[in][out]`) because the batched trunk products
@@ -56,8 +60,9 @@ struct Dense {
 struct Plan {
     trunks: Vec<Vec<Dense>>,
     heads: Vec<Dense>,
-    /// `prefix[j]`: parameters of policies `0..j` (their heads and, per-policy, their trunks;
-    /// the shared trunk counts for every j ≥ 1).
+    /// `prefix[j]`: how many parameters policies `0..j` own (their heads and, per-policy, their
+    /// trunks; the shared trunk, stored first, counts for every j ≥ 1). Adam runs on
+    /// `..prefix[active]`.
     prefix: Vec<usize>,
     len: usize,
 }
@@ -89,12 +94,10 @@ impl Plan {
             if j == 0 || s.layout == Layout::PerPolicy {
                 trunks.push(trunk(&mut dense));
             }
-            heads.push(dense(h, s.actions * s.features));
-            prefix.push(0);
-        }
-        // Recompute the prefix sums from the offsets: policy j's parameters end at its head's end.
-        for (j, hd) in heads.iter().enumerate() {
-            prefix[j + 1] = hd.b + hd.outputs;
+            let head = dense(h, s.actions * s.features);
+            // Policy j's parameters end where its head does.
+            prefix.push(head.b + head.outputs);
+            heads.push(head);
         }
         Plan { trunks, heads, prefix, len }
     }
@@ -137,14 +140,16 @@ struct Scratch {
     target: Vec<TrunkActs>,
     /// `[B][P][d]` output gradient of the loss wrt ψ̂_j(s, a).
     e: Vec<f32>,
-    /// Per trunk, gradient wrt the current layer's output, and the one below.
+    /// Gradient wrt the current trunk layer's output `[B][out]`, and wrt its pre-activation.
     gh: Vec<f32>,
     gz: Vec<f32>,
     /// A trunk layer's weights as `[out][in]`.
     wt: Vec<f32>,
     /// Target scores `[B][P·A]`.
     q: Vec<f32>,
+    /// The gradient, laid out as the parameters.
     grad: Vec<f32>,
+    /// The batch's actions.
     actions: Vec<u32>,
     /// The batch's observations, the first layer's input.
     obs: Vec<f32>,
