@@ -10,7 +10,8 @@
 #   --full also trains a whole seed of configs/reacher.toml (400k env steps) and the DQN baseline
 #   (100k steps) with the fast update, and a 40k-step chunk (10k per task) with each update.
 # Writes bench/results/train-speed.md. Installs torch with pip if it is missing (PyPI's Linux
-# wheel is the CUDA build: about 4 GB with its nvidia-* libraries, ~3.5 min here; CPU-only use).
+# wheel is the CUDA build: ~5 GB installed with its nvidia-* and triton packages, ~3.5 min here;
+# only its CPU path is used).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 rounds=5
@@ -26,7 +27,7 @@ export RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THRE
 
 if ! python3 -c "import torch" 2>/dev/null; then
     echo "train_speed.sh: PyTorch is missing; installing it with pip (PyPI's wheel with its CUDA" >&2
-    echo "libraries, ~4 GB; the bench uses only its CPU path)" >&2
+    echo "libraries, ~5 GB installed; the bench uses only its CPU path)" >&2
     pip install --quiet torch
 fi
 cargo build --release -p sf-train >/dev/null

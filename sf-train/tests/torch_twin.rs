@@ -2,7 +2,7 @@
 //! `bench/train_speed.sh`) computes the same loss, gradient and Adam step as sf-train's fast
 //! update on the same weights, Adam state and minibatch, to 1e-5: an implementation written
 //! independently of both of ours. It needs python3 with torch; without them it says so and
-//! passes (CI does not install the 4 GB wheel; the bench does).
+//! passes (CI does not install the ~5 GB wheel; the bench does).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::Path;
