@@ -759,10 +759,12 @@ mod tests {
     }
 
     fn trainer(backend: Backend, layout: crate::deep::config::Layout, name: &str) -> (Trainer, PathBuf) {
+        let objective =
+            if name.starts_with("dqn") { Objective::Dqn(one_hot(7)) } else { Objective::train_targets() };
         let cfg = TrainConfig { target_sync: 100, backend, layout, ..TrainConfig::default() };
         let dir = std::env::temp_dir().join(format!("sf-fast-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+        let mut t = Trainer::new(cfg, objective, &dir, "test".into()).unwrap();
         t.prefill_random(3000).unwrap();
         (t, dir)
     }
@@ -789,7 +791,8 @@ mod tests {
         assert_eq!((c.backend(), f.backend()), ("candle", "fast"));
         assert_eq!(max_abs_diff(&c.online, &f.online), 0.0, "the two start from different weights");
         let mut loss_diff = 0.0f64;
-        for (task, n) in [(0, 200), (1, 200), (3, 600)] {
+        let tasks = c.tasks.len() - 1;
+        for (task, n) in [(0, 200), (1.min(tasks), 200), (3.min(tasks), 600)] {
             for _ in 0..n {
                 let (lc, lf) = (c.update_once(task).unwrap(), f.update_once(task).unwrap());
                 loss_diff = loss_diff.max((lc - lf).abs() / lc.abs().max(1e-6));
@@ -823,6 +826,16 @@ mod tests {
         // Measured: 2e-6 and 7e-7; a real difference in the math shows at 1e-3 and more.
         assert!(w < 2e-5, "weights differ by {w} after 1000 updates");
         assert!(l < 1e-5, "losses differ by {l} (relative)");
+    }
+
+    #[test]
+    fn the_fast_update_follows_the_candle_update_for_1000_updates_dqn() {
+        let (w, l) = fast_against_candle(crate::deep::config::Layout::Shared, "dqn");
+        eprintln!("dqn: max |Δθ| = {w:.3e}, max relative |Δloss| = {l:.3e}");
+        // Measured: 1.6e-6 and 1.4e-5 (DQN's one-feature losses are small, so their relative
+        // rounding is larger).
+        assert!(w < 2e-5, "weights differ by {w} after 1000 updates");
+        assert!(l < 1e-4, "losses differ by {l} (relative)");
     }
 
     #[test]
