@@ -3,7 +3,8 @@
 # portable twins.
 #
 # For the M4F (thumbv7em, DSP extension) build, `sf_infer::kernel::dot3_i8` must contain the
-# `SXTB16`/`SMLAD` loop and `dot3_i16` the `SMLAD` loop; for the M0 (thumbv6m) build, both must
+# `SXTB16`/`SMLAD` loop and `dot3_i16` and `dot3_w16` (int16 heads read from the blob) the
+# `SMLAD` loop; for the M0 (thumbv6m) build, both must
 # contain the `LDRSB`/`LDRSH` + `MULS` loops; the M3 (thumbv7m) build has no DSP and must not
 # contain `SMLAD` at all. In each build the decision path must call `dot3_i8`, so the kernels are
 # not dead code. The HIL tests tie the same builds to the host's portable twin bit for bit.
@@ -35,7 +36,7 @@ check() {
     local elf=target/$target/release/firmware-example dis
     dis=$(mktemp)
     arm-none-eabi-objdump -d --no-show-raw-insn -C "$elf" >"$dis"
-    for k in dot3_i8 dot3_i16; do
+    for k in dot3_i8 dot3_i16 ${EXTRA_KERNELS:-}; do
         local text
         text=$(body "$dis" "sf_infer::kernel::$k")
         [ -n "$text" ] || { fail "$board: no function sf_infer::kernel::$k in $elf"; continue; }
@@ -43,7 +44,7 @@ check() {
             # dot3_i16 loads half-words: ldrsb stands for ldrsh there.
             local want=$m
             [ "$k" = dot3_i16 ] && [ "$m" = ldrsb ] && want=ldrsh
-            [ "$k" = dot3_i16 ] && [ "$m" = sxtb16 ] && continue
+            [ "$k" != dot3_i8 ] && [ "$m" = sxtb16 ] && continue
             grep -qE "^\s+[0-9a-f]+:\s+$want\b" <<<"$text" || fail "$board: $k has no $want"
         done
     done
@@ -52,7 +53,8 @@ check() {
     [ "$failed" = 1 ] || echo "check-kernels: $board ($target): kernels present and called (${*})"
 }
 
-check mps2-an386 thumbv7em-none-eabihf sxtb16 smlad
+# Only the M4F has an assembly kernel for the int16 heads (the M0 keeps int8 heads).
+EXTRA_KERNELS=dot3_w16 check mps2-an386 thumbv7em-none-eabihf sxtb16 smlad
 check microbit thumbv6m-none-eabi ldrsb muls
 # The M3 has no DSP extension: an SMLAD there would fault.
 cargo build --release --quiet --target thumbv7m-none-eabi --no-default-features --features board-lm3s6965evb

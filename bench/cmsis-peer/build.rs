@@ -15,7 +15,7 @@
 //!   `scaled.sfb`: the model with its head shifts lowered by `PSI_DROP` (8), whose ψ fit int8.
 use std::{env, fmt::Write as _, fs, path::PathBuf, process::Command};
 
-use sf_infer::mlp::TrunkLayout;
+use sf_infer::mlp::{HeadBits, TrunkLayout};
 use sf_infer::writer::{write_mlp, DenseSpec, HiddenSpec, MlpSpec};
 use sf_infer::Model;
 
@@ -221,7 +221,7 @@ fn data(out: &std::path::Path) {
 
     // The probe: the same trunk under one identity head (ψ_r = x_r − zp2, exactly: M = 1).
     let dense = |w: &[i8], b: &[i32], m: &[i32], s: &[i8]| DenseSpec {
-        weights: w.to_vec(),
+        weights: w.iter().map(|&x| i16::from(x)).collect(),
         bias: b.to_vec(),
         multiplier: m.to_vec(),
         shift: s.to_vec(),
@@ -230,7 +230,7 @@ fn data(out: &std::path::Path) {
         HiddenSpec { dense: dense(w1, &tb[..h1], &tm[..h1], &ts[..h1]), output_zero_point: zp[0] },
         HiddenSpec { dense: dense(w2, &tb[h1..], &tm[h1..], &ts[h1..]), output_zero_point: zp[1] },
     ];
-    let identity: Vec<i8> = (0..h2 * h2).map(|i| i8::from(i / h2 == i % h2)).collect();
+    let identity: Vec<i16> = (0..h2 * h2).map(|i| i16::from(i / h2 == i % h2)).collect();
     let probe_features = 16;
     if h2 % probe_features != 0 {
         fail("the probe needs a last hidden width that is a multiple of 16");
@@ -251,6 +251,7 @@ fn data(out: &std::path::Path) {
             multiplier: vec![1 << 30; h2],
             shift: vec![1; h2],
         }],
+        head_bits: HeadBits::Eight,
     };
     let probe_blob = write_mlp(&probe).unwrap_or_else(|e| fail(&format!("probe blob: {e}")));
     fs::write(out.join("probe.sfb"), probe_blob).unwrap_or_else(|e| fail(&format!("probe.sfb: {e}")));

@@ -11,13 +11,13 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use sf_infer::mlp::{InputQuant, TrunkLayout};
+use sf_infer::mlp::{HeadBits, InputQuant, TrunkLayout};
 use sf_infer::wire::{encode, DeviceMsg, HostMsg, MAX_FRAME};
 use sf_infer::writer::{write_mlp, write_tabular, DenseSpec, HiddenSpec, MlpSpec, TabularSpec};
 
 fn dense(rows: usize, cols: usize, seed: i32) -> DenseSpec {
     DenseSpec {
-        weights: (0..rows * cols).map(|i| ((i as i32 * 37 + seed) % 255 - 127) as i8).collect(),
+        weights: (0..rows * cols).map(|i| ((i as i32 * 37 + seed) % 255 - 127) as i16).collect(),
         bias: (0..rows).map(|i| (i as i32 - 3) * 100 + seed).collect(),
         multiplier: vec![1 << 30; rows],
         shift: vec![-8; rows],
@@ -41,6 +41,7 @@ fn small_models() -> Vec<(String, Vec<u8>)> {
                 .map(|t| vec![HiddenSpec { dense: dense(h, n, t as i32), output_zero_point: -128 }])
                 .collect(),
             heads: (0..p).map(|j| dense(a * d, h, j as i32 + 7)).collect(),
+            head_bits: HeadBits::Eight,
         }
     };
     let table = TabularSpec {

@@ -7,10 +7,12 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
 
 use arbitrary::{Result, Unstructured};
-use sf_infer::capacity::{MAX_ACTIONS, MAX_FEATURES, MAX_HIDDEN_LAYERS, MAX_INPUTS, MAX_POLICIES, MAX_WIDTH};
+use sf_infer::capacity::{
+    MAX_ACTIONS, MAX_FEATURES, MAX_HIDDEN_LAYERS, MAX_INPUTS, MAX_POLICIES, MAX_WIDE_HEAD_INPUTS, MAX_WIDTH,
+};
 use sf_infer::fixed::{BIAS_LIMIT, MAX_FRAC_BITS, MULTIPLIER_MIN, SHIFT_MAX, SHIFT_MIN};
 use sf_infer::fold::EXP_MIN;
-use sf_infer::mlp::{InputQuant, TrunkLayout};
+use sf_infer::mlp::{HeadBits, InputQuant, TrunkLayout};
 use sf_infer::writer::{write_mlp, write_tabular, DenseSpec, HiddenSpec, MlpSpec, TabularSpec};
 use sf_infer::{Decision, Error, FoldedTask, Input, Model, Scratch};
 
@@ -47,10 +49,13 @@ where
     })
 }
 
-fn dense(u: &mut Unstructured<'_>, rows: usize, cols: usize) -> Result<DenseSpec> {
+fn dense(u: &mut Unstructured<'_>, rows: usize, cols: usize, bits: HeadBits) -> Result<DenseSpec> {
     let mut d = DenseSpec::default();
     for _ in 0..rows * cols {
-        d.weights.push(pick(u, i8::MIN, i8::MAX)?);
+        d.weights.push(match bits {
+            HeadBits::Eight => i16::from(pick(u, i8::MIN, i8::MAX)?),
+            HeadBits::Sixteen => pick(u, i16::MIN, i16::MAX)?,
+        });
     }
     for _ in 0..rows {
         d.bias.push(pick(u, -BIAS_LIMIT, BIAS_LIMIT)?);
@@ -96,14 +101,20 @@ pub fn arbitrary_mlp(u: &mut Unstructured<'_>) -> Result<Option<Vec<u8>>> {
         let mut cols = inputs;
         let mut trunk = Vec::new();
         for &w in &widths {
-            trunk.push(HiddenSpec { dense: dense(u, w, cols)?, output_zero_point: u.arbitrary()? });
+            trunk.push(HiddenSpec {
+                dense: dense(u, w, cols, HeadBits::Eight)?,
+                output_zero_point: u.arbitrary()?,
+            });
             cols = w;
         }
         all_trunks.push(trunk);
     }
+    // int16 heads where the format allows them (at most MAX_WIDE_HEAD_INPUTS inputs).
+    let head_bits =
+        if h <= MAX_WIDE_HEAD_INPUTS && u.arbitrary()? { HeadBits::Sixteen } else { HeadBits::Eight };
     let mut heads = Vec::new();
     for _ in 0..policies {
-        heads.push(dense(u, actions * features, h)?);
+        heads.push(dense(u, actions * features, h, head_bits)?);
     }
     let spec = MlpSpec {
         policies,
@@ -116,6 +127,7 @@ pub fn arbitrary_mlp(u: &mut Unstructured<'_>) -> Result<Option<Vec<u8>>> {
         input_quant,
         trunks: all_trunks,
         heads,
+        head_bits,
     };
     // Every field is in its documented range, so the writer (which parses its own output) must
     // accept it: a rejection here is a parser bug.

@@ -6,7 +6,7 @@
 //! |---|---|---|
 //! | 0 | 4 | magic `b"SFB1"` |
 //! | 4 | 2 | format version, `u16` (this crate reads [`FORMAT_VERSION`]) |
-//! | 6 | 1 | model kind: 0 = tabular int16, 1 = int8 MLP |
+//! | 6 | 1 | model kind: 0 = tabular int16, 1 = int8 MLP, 2 = MLP with int16 heads |
 //! | 7 | 1 | reserved, must be 0 |
 //! | 8 | 4 | total blob length in bytes, `u32`, CRC included |
 //! | 12 | n − 16 | body: postcard-encoded metadata of the model kind, arrays borrowed in place |
@@ -36,6 +36,9 @@ pub enum ModelKind {
     Tabular,
     /// A quantized MLP: int8 weights, int32 accumulators, int16 ψ outputs.
     Mlp,
+    /// The same MLP with int16 ψ-head weights (the trunk stays int8): the same body, with
+    /// `head.weights` holding little-endian int16 in kernel order (`docs/BLOB_FORMAT.md`).
+    Mlp16,
 }
 
 impl ModelKind {
@@ -44,6 +47,7 @@ impl ModelKind {
         match self {
             ModelKind::Tabular => 0,
             ModelKind::Mlp => 1,
+            ModelKind::Mlp16 => 2,
         }
     }
 
@@ -52,6 +56,7 @@ impl ModelKind {
         match code {
             0 => Ok(ModelKind::Tabular),
             1 => Ok(ModelKind::Mlp),
+            2 => Ok(ModelKind::Mlp16),
             other => Err(Error::UnknownModelKind(other)),
         }
     }

@@ -18,8 +18,13 @@ pub const MAX_INPUTS: usize = 64;
 pub const MAX_WIDTH: usize = 256;
 /// Maximum number of hidden layers of an MLP trunk.
 pub const MAX_HIDDEN_LAYERS: usize = 4;
+/// Maximum number of inputs of an int16-weight ψ head ([`crate::ModelKind::Mlp16`]): its int32
+/// accumulator holds `|b| + Σ|w|·|x̃| ≤ 2^30 + 128·2^15·255 < 2^31`. A format limit, not a build
+/// capacity, so a wider model is rejected with its own error.
+pub const MAX_WIDE_HEAD_INPUTS: usize = 128;
 
 // Indices are reported as `u8` in a `Decision`; keep the limits in range of that.
 const _: () = assert!(MAX_POLICIES <= 256 && MAX_ACTIONS <= 256);
 // The int32 accumulator bound in `fixed` assumes at most 256 terms per dot product.
 const _: () = assert!(MAX_WIDTH <= 256 && MAX_INPUTS <= 256);
+const _: () = assert!((1u64 << 30) + (MAX_WIDE_HEAD_INPUTS as u64) * (1 << 15) * 255 < (1 << 31));

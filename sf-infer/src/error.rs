@@ -141,10 +141,18 @@ pub enum Error {
     NonFinite,
     /// Serializing the metadata failed.
     Encode,
+
+    // ---- Blob contents of the int16-head kind (added last, after the wire codes 1–33) --------
+    /// A model with int16 head weights has more than [`crate::capacity::MAX_WIDE_HEAD_INPUTS`]
+    /// head inputs, so its int32 head accumulator could overflow.
+    WideHeadTooWide,
+    /// A model with int16 head weights reached a build without them: the Cortex-M0 builds
+    /// keep int8 heads only, for flash (the reacher's int16-head blob alone is 65 KB).
+    WideHeadsUnsupported,
 }
 
 /// The stable wire code of every variant, in [`Error::code`] order (index = code − 1).
-const CODE_NAMES: [&str; 33] = [
+const CODE_NAMES: [&str; 35] = [
     "Truncated",
     "TrailingBytes",
     "BadMagic",
@@ -178,6 +186,8 @@ const CODE_NAMES: [&str; 33] = [
     "FrameMalformed",
     "NonFinite",
     "Encode",
+    "WideHeadTooWide",
+    "WideHeadsUnsupported",
 ];
 
 impl Error {
@@ -218,6 +228,8 @@ impl Error {
             Error::FrameMalformed => 31,
             Error::NonFinite => 32,
             Error::Encode => 33,
+            Error::WideHeadTooWide => 34,
+            Error::WideHeadsUnsupported => 35,
         }
     }
 
@@ -251,6 +263,12 @@ impl fmt::Display for Error {
             Error::InvalidRequantization => f.write_str("invalid requantization multiplier or shift"),
             Error::BiasOutOfRange => f.write_str("bias out of range"),
             Error::UnknownTrunkLayout(t) => write!(f, "unknown trunk layout {t}"),
+            Error::WideHeadTooWide => write!(
+                f,
+                "int16 heads take at most {} inputs (the int32 accumulator bound)",
+                crate::capacity::MAX_WIDE_HEAD_INPUTS
+            ),
+            Error::WideHeadsUnsupported => f.write_str("this build (Cortex-M0) reads int8 heads only"),
             Error::PolicyOutOfRange => f.write_str("policy index out of range"),
             Error::ActionOutOfRange => f.write_str("action index out of range"),
             Error::StateOutOfRange => f.write_str("state index out of range"),

@@ -276,7 +276,7 @@ fn fold_row_fast(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> Option<(i64, i8)
     // X'_i: |W·hi| ≤ 2^22 and |W·lo| < 2^23, 32 terms at most: both sums are exact in i32.
     // An index walk down the column (`step_by` divides to size itself, a library call on the
     // Cortex-M0, and stayed out of line at opt-level "s").
-    let column = |i: usize| -> i64 {
+    let column8 = |i: usize| -> i64 {
         let (mut ah, mut al) = (0i32, 0i32);
         let mut at = i;
         for (&h, &l) in hi.iter().zip(lo) {
@@ -287,8 +287,29 @@ fn fold_row_fast(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> Option<(i64, i8)
         }
         (i64::from(ah) << 16) + i64::from(al)
     };
+    // int16 weights: |W·c| < 2^46, 32 terms < 2^51, exact in i64 (one `SMLAL` a term on the
+    // Cortex-M4; the Cortex-M0 keeps int8 heads).
+    // The same index walk as `column8`, over the kernel-order position of input i.
+    let column16 = |i: usize| -> i64 {
+        let mut acc = 0i64;
+        let mut at = 2 * kernel_index(i, cols);
+        for (&h, &l) in hi.iter().zip(lo) {
+            let wv = match head.weights.get(at..at + 2) {
+                Some(&[b0, b1]) => i32::from(i16::from_le_bytes([b0, b1])),
+                _ => 0,
+            };
+            // c_k = hi·2^16 + lo exactly (|c_k| < 2^31): one 32×32→64 multiply-accumulate.
+            acc += i64::from(wv) * i64::from((h << 16) + l);
+            at += 2 * cols;
+        }
+        acc
+    };
+    let int16 = head.wide();
+    let column = |i: usize| if int16 { column16(i) } else { column8(i) };
     let s_max = (0..cols).map(|i| column(i).unsigned_abs()).max().unwrap_or(0);
-    let err = 128 * active().count() as u64;
+    // Each c_k is within one unit of C_k·2^-r, so X'_i errs by less than Σ_k |W_ki|.
+    let w_max = if int16 { 1u64 << 15 } else { 128 };
+    let err = w_max * active().count() as u64;
     let bits = |x: u64| 64 - x.leading_zeros() as i32;
     if s_max <= err || bits(s_max - err) != bits(s_max + err) {
         return None;
@@ -349,9 +370,11 @@ fn fold_row_exact(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> (i64, i8) {
     let base = rows().map(|((_, _, _, s), _)| i32::from(s)).min().unwrap_or(0);
     let column = |i: usize| -> i128 {
         rows()
-            .map(|((weights, _, m, s), &wk)| {
-                let wi = i128::from(weights.get(i).map_or(0, |&b| b as i8));
-                // |W·m·w| ≤ 2^53 and s − base ≤ 61: each term < 2^114, 32 of them < 2^119.
+            .enumerate()
+            .map(|(k, ((_, _, m, s), &wk))| {
+                let wi = i128::from(head.weight(k, i));
+                // |W·m·w| < 2^61 (int16 W; 2^53 for int8) and s − base ≤ 61: each term
+                // < 2^122, so 32 of them stay below 2^127.
                 (wi * i128::from(m) * i128::from(wk)) << (s_shift(s, base))
             })
             .sum()
@@ -446,6 +469,12 @@ mod tests {
     // through tests/folding.rs and the other unit tests.
     #[cfg_attr(miri, ignore)]
     fn fast_fold_matches_exact_fold() {
+        fast_fold_matches_exact_fold_with(false);
+        fast_fold_matches_exact_fold_with(true);
+    }
+
+    /// The test above for int8 (`wide = false`) or int16 head weights.
+    fn fast_fold_matches_exact_fold_with(wide: bool) {
         let mut x = 0x9E37_79B9_7F4A_7C15u64;
         let mut next = move || {
             x ^= x << 13;
@@ -457,7 +486,8 @@ mod tests {
         let (mut fast_runs, mut max_diff) = (0, 0);
         for case in 0..400 {
             let spread = if case % 4 == 0 { 40 } else { 6 };
-            let weights: std::vec::Vec<u8> = (0..d * h).map(|_| next() as u8).collect();
+            let weights: std::vec::Vec<u8> =
+                (0..d * h * if wide { 2 } else { 1 }).map(|_| next() as u8).collect();
             let bias: std::vec::Vec<u8> =
                 (0..d).flat_map(|_| ((next() % 20001) as i32 - 10000).to_le_bytes()).collect();
             let mult: std::vec::Vec<u8> =
@@ -468,17 +498,18 @@ mod tests {
                 .map(|k| if (case + k) % 3 == 0 { 0 } else { next() as i16 >> (next() % 12) })
                 .collect();
             let head = Dense { weights: &weights, bias: &bias, multiplier: &mult, shift: &shift, cols: h };
+            assert_eq!(head.wide(), wide);
             let (mut a, mut b) = ([0i16; 64], [0i16; 64]);
             let exact = fold_row_exact(&head, &w, &mut b);
             let Some(fast) = fold_row_fast(&head, &w, &mut a) else { continue };
-            assert_eq!(fast, exact, "case {case}: (c, E)");
+            assert_eq!(fast, exact, "case {case}, wide {wide}: (c, E)");
             for (p, q) in a.iter().zip(&b) {
                 max_diff = max_diff.max((i32::from(*p) - i32::from(*q)).abs());
             }
             fast_runs += 1;
         }
-        assert!(max_diff <= 1, "v differs by {max_diff} LSB");
-        assert!(fast_runs > 300);
+        assert!(max_diff <= 1, "v differs by {max_diff} LSB (wide {wide})");
+        assert!(fast_runs > 300, "the fast path ran {fast_runs} of 400 times (wide {wide})");
     }
 
     #[test]

@@ -8,8 +8,10 @@
 //! ```
 //! The trunk is either shared by all policies (computed once per decision) or one per policy.
 
-use crate::blob::decode_body;
-use crate::capacity::{MAX_ACTIONS, MAX_FEATURES, MAX_HIDDEN_LAYERS, MAX_INPUTS, MAX_POLICIES, MAX_WIDTH};
+use crate::blob::{decode_body, ModelKind};
+use crate::capacity::{
+    MAX_ACTIONS, MAX_FEATURES, MAX_HIDDEN_LAYERS, MAX_INPUTS, MAX_POLICIES, MAX_WIDE_HEAD_INPUTS, MAX_WIDTH,
+};
 use crate::dense::{Dense, ZeroPoint};
 use crate::error::{Array, Dim, Error, Result};
 use crate::fixed::{le_i32, requantize_i8, BIAS_LIMIT, MAX_FRAC_BITS, MULTIPLIER_MIN, SHIFT_MAX, SHIFT_MIN};
@@ -40,6 +42,35 @@ impl TrunkLayout {
     }
 }
 
+/// The width of the ψ-head weights; the trunk is always int8.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HeadBits {
+    /// int8 head weights ([`ModelKind::Mlp`]).
+    Eight,
+    /// int16 head weights ([`ModelKind::Mlp16`]): the int8 heads' rounding is what limits the
+    /// GPI action agreement with f32 (`docs/EXPERIMENTS.md`), and with a folded task a decision
+    /// costs the same either way.
+    Sixteen,
+}
+
+impl HeadBits {
+    /// Bytes per head weight.
+    pub const fn bytes(self) -> usize {
+        match self {
+            HeadBits::Eight => 1,
+            HeadBits::Sixteen => 2,
+        }
+    }
+
+    /// The blob kind of an MLP with these heads.
+    pub const fn kind(self) -> ModelKind {
+        match self {
+            HeadBits::Eight => ModelKind::Mlp,
+            HeadBits::Sixteen => ModelKind::Mlp16,
+        }
+    }
+}
+
 /// The observation quantizer of one input: `x = clamp(zero_point + obs·M, −128, 127)`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct InputQuant {
@@ -64,6 +95,7 @@ pub struct MlpModel<'a> {
     obs_frac_bits: u8,
     psi_frac_bits: u8,
     w_frac_bits: u8,
+    head_bits: HeadBits,
     input_multiplier: &'a [u8],
     input_shift: &'a [u8],
     input_zero_point: &'a [u8],
@@ -73,8 +105,8 @@ pub struct MlpModel<'a> {
 }
 
 impl<'a> MlpModel<'a> {
-    /// Parses and validates an MLP body.
-    pub(crate) fn parse(body: &'a [u8]) -> Result<MlpModel<'a>> {
+    /// Parses and validates an MLP body whose head weights are `head_bits` wide.
+    pub(crate) fn parse(body: &'a [u8], head_bits: HeadBits) -> Result<MlpModel<'a>> {
         let m: MlpMeta<'a> = decode_body(body)?;
         let policies = checked_dim(m.policies.into(), MAX_POLICIES, Dim::Policies)?;
         let actions = checked_dim(m.actions.into(), MAX_ACTIONS, Dim::Actions)?;
@@ -112,6 +144,7 @@ impl<'a> MlpModel<'a> {
             obs_frac_bits: m.obs_frac_bits,
             psi_frac_bits: m.psi_frac_bits,
             w_frac_bits: m.w_frac_bits,
+            head_bits,
             input_multiplier: m.input_multiplier,
             input_shift: m.input_shift,
             input_zero_point: m.input_zero_point,
@@ -119,7 +152,13 @@ impl<'a> MlpModel<'a> {
             trunk: m.trunk,
             head: m.head,
         };
+        if cfg!(sf_v6m) && head_bits == HeadBits::Sixteen {
+            return Err(Error::WideHeadsUnsupported);
+        }
         model.check_lengths()?;
+        if head_bits == HeadBits::Sixteen && model.head_inputs() > MAX_WIDE_HEAD_INPUTS {
+            return Err(Error::WideHeadTooWide);
+        }
         check_requant(m.input_multiplier, m.input_shift)?;
         check_requant(m.trunk.multiplier, m.trunk.shift)?;
         check_requant(m.head.multiplier, m.head.shift)?;
@@ -148,7 +187,8 @@ impl<'a> MlpModel<'a> {
         expect(Array::TrunkMultiplier, self.trunk.multiplier.len(), 4 * trunks * rows)?;
         expect(Array::TrunkShift, self.trunk.shift.len(), trunks * rows)?;
         let head_rows = self.policies * self.actions * self.features;
-        expect(Array::HeadWeights, self.head.weights.len(), head_rows * self.head_inputs())?;
+        let head_weights = head_rows * self.head_inputs() * self.head_bits.bytes();
+        expect(Array::HeadWeights, self.head.weights.len(), head_weights)?;
         expect(Array::HeadBias, self.head.bias.len(), 4 * head_rows)?;
         expect(Array::HeadMultiplier, self.head.multiplier.len(), 4 * head_rows)?;
         expect(Array::HeadShift, self.head.shift.len(), head_rows)?;
@@ -178,6 +218,14 @@ impl<'a> MlpModel<'a> {
     /// Widths of the hidden layers, input side first.
     pub fn hidden_widths(&self) -> impl Iterator<Item = usize> + '_ {
         self.widths.iter().take(self.layers).map(|&w| usize::from(w))
+    }
+    /// The width of the head weights.
+    pub fn head_bits(&self) -> HeadBits {
+        self.head_bits
+    }
+    /// The blob kind: [`ModelKind::Mlp`] or, with int16 heads, [`ModelKind::Mlp16`].
+    pub fn kind(&self) -> ModelKind {
+        self.head_bits.kind()
     }
     /// Fractional bits of the int16 observation.
     pub fn obs_frac_bits(&self) -> u8 {

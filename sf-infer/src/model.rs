@@ -4,7 +4,7 @@ use crate::blob::{BlobView, ModelKind};
 use crate::error::{Error, Result};
 use crate::fold::FoldedTask;
 use crate::gpi::Decision;
-use crate::mlp::MlpModel;
+use crate::mlp::{HeadBits, MlpModel};
 use crate::scratch::Scratch;
 use crate::tabular::TabularModel;
 use crate::task::Task;
@@ -43,7 +43,11 @@ impl<'a> Model<'a> {
     pub fn from_view(view: &BlobView<'a>) -> Result<Model<'a>> {
         match view.kind() {
             ModelKind::Tabular => TabularModel::parse(view.body()).map(Model::Tabular),
-            ModelKind::Mlp => MlpModel::parse(view.body()).map(Model::Mlp),
+            // One call site, so the parser stays inline (two cost the M0 ~150 B of stack at boot).
+            kind @ (ModelKind::Mlp | ModelKind::Mlp16) => {
+                let bits = if kind == ModelKind::Mlp16 { HeadBits::Sixteen } else { HeadBits::Eight };
+                MlpModel::parse(view.body(), bits).map(Model::Mlp)
+            }
         }
     }
 
@@ -51,7 +55,7 @@ impl<'a> Model<'a> {
     pub fn kind(&self) -> ModelKind {
         match self {
             Model::Tabular(_) => ModelKind::Tabular,
-            Model::Mlp(_) => ModelKind::Mlp,
+            Model::Mlp(m) => m.kind(),
         }
     }
 

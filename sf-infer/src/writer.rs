@@ -8,8 +8,9 @@ use std::vec::Vec;
 
 use crate::blob::{ModelKind, CRC32, CRC_LEN, FORMAT_VERSION, HEADER_LEN, MAGIC};
 use crate::error::{Error, Result};
+use crate::kernel::kernel_index;
 use crate::meta::{DenseMeta, MlpMeta, TabularMeta};
-use crate::mlp::{InputQuant, TrunkLayout};
+use crate::mlp::{HeadBits, InputQuant, TrunkLayout};
 use crate::model::Model;
 
 /// An owned tabular model: ψ as raw int16 with `psi_frac_bits` fractional bits.
@@ -31,11 +32,12 @@ pub struct TabularSpec {
     pub psi: Vec<i16>,
 }
 
-/// An owned block of dense rows: int8 weights and one requantization per row.
+/// An owned block of dense rows: weights and one requantization per row.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct DenseSpec {
-    /// `rows × cols` int8 weights, row-major.
-    pub weights: Vec<i8>,
+    /// `rows × cols` weights, row-major, natural order: int8 values, except in the heads of a
+    /// model with [`HeadBits::Sixteen`]. A value outside the block's range fails to encode.
+    pub weights: Vec<i16>,
     /// One int32 bias per row, in units of the accumulator (input scale × weight scale).
     pub bias: Vec<i32>,
     /// One Q31 multiplier per row, in `[2^30, 2^31)`.
@@ -76,6 +78,8 @@ pub struct MlpSpec {
     pub trunks: Vec<Vec<HiddenSpec>>,
     /// `heads[j]`: A·d rows, row `a·d + k` is ψ_k(·, a).
     pub heads: Vec<DenseSpec>,
+    /// The width of the head weights (the trunk is int8).
+    pub head_bits: HeadBits,
 }
 
 fn dim_u16(n: usize) -> Result<u16> {
@@ -99,16 +103,37 @@ struct DenseBytes {
 }
 
 impl DenseBytes {
-    fn concat<'s>(blocks: impl IntoIterator<Item = &'s DenseSpec>) -> DenseBytes {
+    /// The blocks' arrays end to end, weights `bits` wide: int8 bytes, or int16 little-endian
+    /// with each row in kernel order (`docs/KERNELS.md`), the order the head kernels load.
+    fn concat<'s>(blocks: impl IntoIterator<Item = &'s DenseSpec>, bits: HeadBits) -> Result<DenseBytes> {
         let mut out =
             DenseBytes { weights: Vec::new(), bias: Vec::new(), multiplier: Vec::new(), shift: Vec::new() };
         for b in blocks {
-            out.weights.extend(bytes_i8(b.weights.iter().copied()));
+            match bits {
+                HeadBits::Eight => {
+                    for &w in &b.weights {
+                        out.weights.push(i8::try_from(w).map_err(|_| Error::Encode)? as u8);
+                    }
+                }
+                HeadBits::Sixteen => {
+                    let rows = b.shift.len().max(1);
+                    let cols = b.weights.len() / rows;
+                    if cols * rows != b.weights.len() {
+                        return Err(Error::Encode);
+                    }
+                    for row in b.weights.chunks_exact(cols.max(1)) {
+                        for p in 0..cols {
+                            let w = row.get(kernel_index(p, cols)).copied().unwrap_or(0);
+                            out.weights.extend(w.to_le_bytes());
+                        }
+                    }
+                }
+            }
             out.bias.extend(le_i32s(b.bias.iter().copied()));
             out.multiplier.extend(le_i32s(b.multiplier.iter().copied()));
             out.shift.extend(bytes_i8(b.shift.iter().copied()));
         }
-        out
+        Ok(out)
     }
 
     fn meta(&self) -> DenseMeta<'_> {
@@ -183,8 +208,8 @@ pub fn encode_mlp(spec: &MlpSpec) -> Result<Vec<u8>> {
             .collect(),
         None => Vec::new(),
     };
-    let trunk = DenseBytes::concat(spec.trunks.iter().flatten().map(|l| &l.dense));
-    let head = DenseBytes::concat(&spec.heads);
+    let trunk = DenseBytes::concat(spec.trunks.iter().flatten().map(|l| &l.dense), HeadBits::Eight)?;
+    let head = DenseBytes::concat(&spec.heads, spec.head_bits)?;
     let q = &spec.input_quant;
     let input_multiplier = le_i32s(q.iter().map(|q| q.multiplier));
     let input_shift = bytes_i8(q.iter().map(|q| q.shift));
@@ -208,5 +233,5 @@ pub fn encode_mlp(spec: &MlpSpec) -> Result<Vec<u8>> {
         head: head.meta(),
     };
     let body = postcard::to_stdvec(&meta).map_err(|_| Error::Encode)?;
-    frame(ModelKind::Mlp, &body)
+    frame(spec.head_bits.kind(), &body)
 }

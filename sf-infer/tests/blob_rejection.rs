@@ -380,3 +380,41 @@ fn scratch_width_is_exact() {
     // Two int8 ping-pong buffers and one int16 buffer for the centred input.
     assert_eq!(Scratch::<8>::BYTES, 32);
 }
+
+/// int16 heads are read back exactly as written, and a 16-bit head wider than the int32
+/// accumulator bound is rejected with its own error, while the same width with int8 heads loads.
+#[test]
+fn int16_heads_round_trip_and_are_limited_to_128_inputs() {
+    use sf_infer::capacity::MAX_WIDE_HEAD_INPUTS;
+    use sf_infer::mlp::HeadBits;
+    let dims = MlpDims {
+        inputs: 3,
+        hidden: vec![6],
+        policies: 2,
+        actions: 2,
+        features: 3,
+        layout: TrunkLayout::Shared,
+    };
+    let spec = common::random_mlp_with(&dims, 11, HeadBits::Sixteen);
+    let blob = write_mlp(&spec).unwrap();
+    assert_eq!(blob[6], ModelKind::Mlp16.code());
+    let Model::Mlp(m) = Model::from_bytes(&blob).unwrap() else { panic!("not an MLP") };
+    assert_eq!((m.kind(), m.head_bits()), (ModelKind::Mlp16, HeadBits::Sixteen));
+    assert!(spec.heads[0].weights.iter().any(|&w| i8::try_from(w).is_err()), "weights use the int16 range");
+
+    let at_limit = MlpDims { hidden: vec![MAX_WIDE_HEAD_INPUTS], ..dims.clone() };
+    write_mlp(&common::random_mlp_with(&at_limit, 1, HeadBits::Sixteen)).unwrap();
+    let wider = MlpDims { hidden: vec![MAX_WIDE_HEAD_INPUTS + 1], ..dims };
+    let blob = sf_infer::writer::encode_mlp(&common::random_mlp_with(&wider, 1, HeadBits::Sixteen)).unwrap();
+    assert_eq!(err(&blob), Error::WideHeadTooWide);
+    write_mlp(&common::random_mlp_with(&wider, 1, HeadBits::Eight)).unwrap();
+}
+
+/// A head weight outside int8 cannot be written into an int8-head blob: it is an error, not a
+/// wrapped value.
+#[test]
+fn int8_heads_refuse_int16_weights() {
+    let mut spec = mlp_spec(TrunkLayout::Shared);
+    spec.heads[0].weights[0] = 300;
+    assert_eq!(write_mlp(&spec).unwrap_err(), Error::Encode);
+}

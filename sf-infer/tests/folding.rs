@@ -8,9 +8,9 @@
 
 mod common;
 
-use common::{random_mlp, reference_q, MlpDims, Rng};
+use common::{random_mlp, random_mlp_with, reference_q, MlpDims, Rng};
 use proptest::prelude::*;
-use sf_infer::mlp::TrunkLayout;
+use sf_infer::mlp::{HeadBits, TrunkLayout};
 use sf_infer::quantize::{from_fixed, to_fixed_i16};
 use sf_infer::writer::{write_mlp, write_tabular, TabularSpec};
 use sf_infer::{Error, FoldedTask, Input, Model, Scratch};
@@ -40,8 +40,9 @@ proptest! {
     #![proptest_config(ProptestConfig::default())]
 
     #[test]
-    fn folded_matches_unfolded_and_reference(dims in mlp_dims(), seed in any::<u64>()) {
-        let spec = random_mlp(&dims, seed);
+    fn folded_matches_unfolded_and_reference(dims in mlp_dims(), wide_heads in any::<bool>(), seed in any::<u64>()) {
+        let bits = if wide_heads { HeadBits::Sixteen } else { HeadBits::Eight };
+        let spec = random_mlp_with(&dims, seed, bits);
         let blob = write_mlp(&spec).unwrap();
         let model = Model::from_bytes(&blob).unwrap();
         let (a, p) = (dims.actions, dims.policies);
@@ -103,6 +104,11 @@ proptest! {
 // test above.
 #[cfg_attr(miri, ignore)]
 fn folding_checks_are_not_vacuous() {
+    folding_checks_are_not_vacuous_with(HeadBits::Eight);
+    folding_checks_are_not_vacuous_with(HeadBits::Sixteen);
+}
+
+fn folding_checks_are_not_vacuous_with(bits: HeadBits) {
     let (mut rows, mut saturated, mut same, mut decisions) = (0, 0, 0, 0);
     for seed in 0..100u64 {
         let dims = MlpDims {
@@ -113,9 +119,10 @@ fn folding_checks_are_not_vacuous() {
             features: 3,
             layout: TrunkLayout::Shared,
         };
-        let spec = random_mlp(&dims, seed);
+        let spec = random_mlp_with(&dims, seed, bits);
         let blob = write_mlp(&spec).unwrap();
         let model = Model::from_bytes(&blob).unwrap();
+        assert_eq!(model.kind(), bits.kind());
         let mut rng = Rng(seed);
         let w: Vec<i16> =
             (0..3).map(|_| to_fixed_i16(rng.real(-2.0, 2.0), spec.w_frac_bits).unwrap()).collect();
@@ -138,10 +145,13 @@ fn folding_checks_are_not_vacuous() {
             same += usize::from((d.action, d.policy) == (f.action, f.policy));
         }
     }
-    assert!(saturated * 4 < rows, "{saturated} of {rows} rows saturate: the bound check is mostly skipped");
+    assert!(
+        saturated * 4 < rows,
+        "{bits:?}: {saturated} of {rows} rows saturate: the bound check is mostly skipped"
+    );
     assert!(
         same * 10 >= decisions * 9,
-        "only {same} of {decisions} folded decisions equal the unfolded ones"
+        "{bits:?}: only {same} of {decisions} folded decisions equal the unfolded ones"
     );
 }
 

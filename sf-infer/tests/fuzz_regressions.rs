@@ -2,7 +2,7 @@
 //! smallest model that shows it.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
 
-use sf_infer::mlp::{InputQuant, TrunkLayout};
+use sf_infer::mlp::{HeadBits, InputQuant, TrunkLayout};
 use sf_infer::writer::{write_mlp, DenseSpec, MlpSpec};
 use sf_infer::{FoldedTask, Input, Model, Scratch};
 
@@ -20,6 +20,7 @@ fn one_layer_mlp(head: DenseSpec) -> Vec<u8> {
         input_quant: vec![InputQuant { multiplier: 1 << 30, shift: 0, zero_point: 0 }],
         trunks: vec![vec![]],
         heads: vec![head],
+        head_bits: HeadBits::Eight,
     })
     .unwrap()
 }

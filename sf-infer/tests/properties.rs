@@ -8,9 +8,9 @@
 
 mod common;
 
-use common::{f64_gpi, random_mlp, reference_q, MlpDims, Rng};
+use common::{f64_gpi, random_mlp, random_mlp_with, reference_q, MlpDims, Rng};
 use proptest::prelude::*;
-use sf_infer::mlp::TrunkLayout;
+use sf_infer::mlp::{HeadBits, TrunkLayout};
 use sf_infer::quantize::{frac_bits_for, from_fixed, to_fixed_i16};
 use sf_infer::writer::{write_mlp, write_tabular, TabularSpec};
 use sf_infer::{Input, Model, Scratch};
@@ -93,11 +93,13 @@ proptest! {
         actions in 1usize..6,
         features in 1usize..6,
         per_policy in any::<bool>(),
+        wide_heads in any::<bool>(),
         seed in any::<u64>(),
     ) {
         let layout = if per_policy { TrunkLayout::PerPolicy } else { TrunkLayout::Shared };
         let dims = MlpDims { inputs, hidden, policies, actions, features, layout };
-        let spec = random_mlp(&dims, seed);
+        let bits = if wide_heads { HeadBits::Sixteen } else { HeadBits::Eight };
+        let spec = random_mlp_with(&dims, seed, bits);
         let blob = write_mlp(&spec).unwrap();
         let model = Model::from_bytes(&blob).unwrap();
         let mut rng = Rng(seed ^ 0xABCD);

@@ -100,6 +100,7 @@ fn fill(bytes: &[u8], r: &mut FileReport) {
             dims["hidden"] = json!(m.hidden_widths().collect::<Vec<_>>());
             dims["layout"] = json!(format!("{:?}", m.layout()).to_lowercase());
             quant["obs_frac_bits"] = json!(m.obs_frac_bits());
+            quant["head_weight_bits"] = json!(8 * m.head_bits().bytes());
             quant["inputs"] = (0..m.inputs())
                 .filter_map(|i| m.input_quant(i))
                 .map(|q| {
@@ -206,7 +207,11 @@ pub fn render(r: &FileReport) -> String {
         );
         if q.get("obs_frac_bits").is_some() {
             let n = q.get("inputs").and_then(Value::as_array).map_or(0, Vec::len);
-            t += &format!(", observation Q.{}; {n} per-input int8 quantizers", get(q, "obs_frac_bits"));
+            t += &format!(
+                ", observation Q.{}; {n} per-input int8 quantizers; int8 trunk, {}-bit head weights",
+                get(q, "obs_frac_bits"),
+                get(q, "head_weight_bits")
+            );
         }
         line("fixed point", t);
     }

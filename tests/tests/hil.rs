@@ -156,3 +156,50 @@ fn m3_builds_and_runs_within_budget() {
         r.ram_bytes
     );
 }
+
+/// int16 heads (`export --head-bits 16`) on the two boards with the flash for them: the M4F runs
+/// the assembly kernel that reads int16 rows from the blob (`dot3_w16`), the M3 its portable
+/// twin; every decision and the golden vectors are bit-exact with the host, and a folded decision
+/// costs what it costs with int8 heads (the folded weights are int16 either way). The M0 build
+/// refuses the blob.
+#[test]
+fn int16_heads_are_bit_exact_on_the_m4f_and_m3() {
+    use sf_infer::mlp::HeadBits;
+    use sf_train::quant::{export_checkpoint, golden_vectors, ptq::PtqOptions, ExportOptions};
+    let opts = ExportOptions {
+        ptq: PtqOptions { head_bits: HeadBits::Sixteen, ..PtqOptions::default() },
+        ..ExportOptions::default()
+    };
+    let e = export_checkpoint(&repo("models/reacher-ckpt"), &opts).unwrap();
+    let golden = golden_vectors(&e, 32, 0).unwrap();
+    let blob = e.quantized.blob;
+    assert_eq!(sf_infer::Model::from_bytes(&blob).unwrap().kind(), sf_infer::ModelKind::Mlp16);
+    let dir = std::env::temp_dir().join(format!("sf-int16-heads-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("reacher16.sfb");
+    std::fs::write(&path, &blob).unwrap();
+    for board in [Board::Mps2An386, Board::Lm3s6965evb] {
+        // Its own target dir, so the other tests' firmware keeps the int8 blob.
+        let elf = build_firmware(board, &path, &[], Some(&dir.join("target"))).unwrap();
+        let mut o = options(board, elf, Vec::new());
+        o.blob = blob.clone();
+        o.golden = Some(golden.clone());
+        o.tasks.truncate(2);
+        let r = run(&o).unwrap();
+        println!("{}", serde_json::to_string(&r).unwrap());
+        assert_eq!((r.decisions, r.mismatches), (200, 0), "{}: device differs from host", board.name());
+        assert_eq!((r.golden_checked, r.golden_mismatches), (640, 0), "{}: golden vectors", board.name());
+        assert!(r.bit_exact && r.timeouts == 0);
+        assert!(r.instructions.decision_folded < r.instructions.decision_unfolded);
+    }
+    // The M0 build keeps int8 heads only: it refuses the blob at boot, naming the reason.
+    let elf = build_firmware(Board::Microbit, &path, &[], Some(&dir.join("target"))).unwrap();
+    let mut link = Link::spawn(&Board::Microbit.qemu_args(&elf)).unwrap();
+    let code = sf_infer::Error::WideHeadsUnsupported.code();
+    assert_eq!(
+        link.recv(Duration::from_secs(20)).unwrap(),
+        Some(Incoming::Msg(DeviceMsg::Error { seq: 0, code }))
+    );
+    drop(link);
+    let _ = std::fs::remove_dir_all(&dir);
+}

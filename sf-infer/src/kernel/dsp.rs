@@ -138,6 +138,58 @@ pub(super) fn dot3_i16(v: &[i16], cols: usize, full: usize, xt: &[i16]) -> Optio
     Some([a0, a1, a2])
 }
 
+/// The first `full` inputs (a positive multiple of 4, at most `cols`) of three int16 rows of
+/// `cols`, stored as little-endian bytes in kernel order (the 16-bit heads), against x̃. The
+/// rows come straight from the blob, whose bytes need not be aligned: single `LDR`s, which
+/// ARMv7-M allows unaligned, instead of the `LDRD` of [`dot3_i16`]: 17 instructions for 12 MACs (1.42 per MAC).
+#[inline]
+pub(super) fn dot3_w16(w: &[u8], cols: usize, full: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
+    if !takes(full, cols, xt) || w.len() != 6 * cols {
+        return None;
+    }
+    let (mut a0, mut a1, mut a2) = (0i32, 0i32, 0i32);
+    // SAFETY: the loop runs `full / 4 ≥ 1` times. Pass g reads 8 bytes of x̃ at `px = xt + 8g`
+    // bytes (4-byte aligned, checked above, as `LDRD` needs; `xt` holds at least `full` i16)
+    // and 8 bytes at each of `w + 8g`, `w + 2·cols + 8g` and `w + 4·cols + 8g` (`w` holds
+    // exactly `6·cols` bytes and `8g + 8 ≤ 2·full ≤ 2·cols`); these single `LDR`s may be
+    // unaligned, which ARMv7-M allows. So every access stays inside the two slices. The asm
+    // writes only its declared registers and the flags, and touches no stack.
+    unsafe {
+        asm!(
+            "2:",
+            "ldrd {xa}, {xb}, [{px}], #8",
+            "ldr {va}, [{p0}], #4",
+            "ldr {vb}, [{p0}], #4",
+            "smlad {a0}, {va}, {xa}, {a0}",
+            "smlad {a0}, {vb}, {xb}, {a0}",
+            "ldr {va}, [{p1}], #4",
+            "ldr {vb}, [{p1}], #4",
+            "smlad {a1}, {va}, {xa}, {a1}",
+            "smlad {a1}, {vb}, {xb}, {a1}",
+            "ldr {va}, [{p2}], #4",
+            "ldr {vb}, [{p2}], #4",
+            "smlad {a2}, {va}, {xa}, {a2}",
+            "smlad {a2}, {vb}, {xb}, {a2}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            a0 = inout(reg) a0,
+            a1 = inout(reg) a1,
+            a2 = inout(reg) a2,
+            p0 = inout(reg) w.as_ptr() => _,
+            p1 = inout(reg) w.as_ptr().wrapping_add(2 * cols) => _,
+            p2 = inout(reg) w.as_ptr().wrapping_add(4 * cols) => _,
+            px = inout(reg) xt.as_ptr() => _,
+            n = inout(reg) full / 4 => _,
+            xa = out(reg) _,
+            xb = out(reg) _,
+            va = out(reg) _,
+            vb = out(reg) _,
+            options(nostack, readonly, pure),
+        );
+    }
+    Some([a0, a1, a2])
+}
+
 /// The first `full` inputs (a positive multiple of 4, at most `w.len()`) of one int8 row `w`
 /// against x̃ in kernel order: the row left over when a layer's rows are not a multiple of three
 /// (the reacher's 64-row layers), 8 instructions per 4 MACs.

@@ -134,6 +134,35 @@ pub(crate) fn dot1_i16(v: &[i16], xt: &[i16]) -> i32 {
     portable::dot1_i16(v, xt)
 }
 
+/// `Σ_i w_ri·x̃_i` for the three int16 rows of `w`, stored as `2·cols` little-endian bytes each
+/// in kernel order (the 16-bit heads of an [`crate::ModelKind::Mlp16`] blob), with `xt` in
+/// kernel order. Returns zeros if the lengths do not match.
+// Out of line, as the other kernels.
+#[inline(never)]
+pub(crate) fn dot3_w16(w: &[u8], cols: usize, xt: &[i16]) -> [i32; ROWS] {
+    #[cfg(sf_dsp)]
+    {
+        let full = cols - cols % 4;
+        if let Some(mut acc) = dsp::dot3_w16(w, cols, full, xt) {
+            if full < cols {
+                let x = xt.get(full..cols).unwrap_or(&[]);
+                for (k, a) in acc.iter_mut().enumerate() {
+                    let tail = w.get(2 * (k * cols + full)..2 * (k + 1) * cols).unwrap_or(&[]);
+                    *a = a.wrapping_add(portable::dot1_w16(tail, x));
+                }
+            }
+            return acc;
+        }
+    }
+    portable::dot3_w16(w, cols, xt)
+}
+
+/// `Σ_i w_i·x̃_i` for one int16 row stored as little-endian bytes in kernel order.
+#[inline(never)]
+pub(crate) fn dot1_w16(w: &[u8], xt: &[i16]) -> i32 {
+    portable::dot1_w16(w, xt)
+}
+
 /// Requantizes a block of hidden-layer accumulators with fused ReLU into `y`, in assembly where
 /// the core has one (`dsp::requantize_relu`, the Cortex-M4); `false`, having written nothing,
 /// where it has none or the block's parameters are outside its case, and the caller then runs

@@ -88,6 +88,37 @@ pub(super) fn dot3_i16(v: &[i16], cols: usize, xt: &[i16]) -> [i32; ROWS] {
     [a0, a1, a2]
 }
 
+/// One int16 weight stored little-endian at `w[2i..2i + 2]` (a missing byte reads as 0).
+#[inline(always)]
+fn le16(w: &[u8], i: usize) -> i32 {
+    match w.get(2 * i..2 * i + 2) {
+        Some(&[lo, hi]) => i32::from(i16::from_le_bytes([lo, hi])),
+        _ => 0,
+    }
+}
+
+/// See [`super::dot3_w16`].
+#[inline]
+pub(super) fn dot3_w16(w: &[u8], cols: usize, xt: &[i16]) -> [i32; ROWS] {
+    let (Some((r0, r1, r2)), Some(x)) = (rows3(w, 2 * cols), xt.get(..cols)) else {
+        return [0; ROWS];
+    };
+    let (mut a0, mut a1, mut a2) = (0i32, 0i32, 0i32);
+    for (i, &x) in x.iter().enumerate() {
+        let x = i32::from(x);
+        a0 = a0.wrapping_add(le16(r0, i) * x);
+        a1 = a1.wrapping_add(le16(r1, i) * x);
+        a2 = a2.wrapping_add(le16(r2, i) * x);
+    }
+    [a0, a1, a2]
+}
+
+/// See [`super::dot1_w16`].
+#[inline(always)]
+pub(super) fn dot1_w16(w: &[u8], xt: &[i16]) -> i32 {
+    xt.iter().enumerate().fold(0i32, |acc, (i, &x)| acc.wrapping_add(le16(w, i) * i32::from(x)))
+}
+
 /// See [`super::dot1_i16`].
 #[inline(always)]
 pub(super) fn dot1_i16(v: &[i16], xt: &[i16]) -> i32 {

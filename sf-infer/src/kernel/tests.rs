@@ -35,6 +35,12 @@ fn check(w8: &[i8], w16: &[i16], x: &[i8], zp: &[i8]) {
     let acc = dot3_i8(&w8b, cols, &xt);
     let v: Vec<i16> = w16.chunks(cols.max(1)).flat_map(to_kernel_order).collect();
     let acc16 = dot3_i16(&v, cols, &xt);
+    // The same int16 rows as the blob stores 16-bit heads: little-endian bytes in kernel order,
+    // at an odd address as well as an even one (blob bytes carry no alignment).
+    let mut vb: Vec<u8> = std::vec![0xA5];
+    vb.extend(v.iter().flat_map(|x| x.to_le_bytes()));
+    let (odd, even) = (&vb[1..], vb[1..].to_vec());
+    let acc_w16 = [dot3_w16(odd, cols, &xt), dot3_w16(&even, cols, &xt)];
     for r in 0..ROWS {
         let row8: Vec<i32> = w8[r * cols..(r + 1) * cols].iter().map(|&w| i32::from(w)).collect();
         let want8 = reference(&row8, x, zp);
@@ -44,6 +50,11 @@ fn check(w8: &[i8], w16: &[i16], x: &[i8], zp: &[i8]) {
         let want16 = reference(&row16, x, zp);
         assert_eq!(i64::from(acc16[r]), want16, "dot3_i16 row {r}, cols {cols}");
         assert_eq!(i64::from(dot1_i16(&v[r * cols..(r + 1) * cols], &xt)), want16, "dot1_i16, cols {cols}");
+        for acc in &acc_w16 {
+            assert_eq!(i64::from(acc[r]), want16, "dot3_w16 row {r}, cols {cols}");
+        }
+        let row_bytes = &even[2 * r * cols..2 * (r + 1) * cols];
+        assert_eq!(i64::from(dot1_w16(row_bytes, &xt)), want16, "dot1_w16, cols {cols}");
     }
 }
 

@@ -3,7 +3,7 @@
 //! bounds documented in `sf_infer::fixed`.
 #![allow(dead_code, clippy::indexing_slicing, clippy::unwrap_used, clippy::expect_used)]
 
-use sf_infer::mlp::{InputQuant, TrunkLayout};
+use sf_infer::mlp::{HeadBits, InputQuant, TrunkLayout};
 use sf_infer::writer::{DenseSpec, HiddenSpec, MlpSpec};
 
 /// SplitMix64: tiny, deterministic, good enough for test data.
@@ -38,8 +38,17 @@ pub struct MlpDims {
 }
 
 fn dense(rng: &mut Rng, rows: usize, cols: usize, shift: (i64, i64)) -> DenseSpec {
+    dense_bits(rng, rows, cols, shift, HeadBits::Eight)
+}
+
+/// A random dense block with int8 or int16 weights over their whole range.
+fn dense_bits(rng: &mut Rng, rows: usize, cols: usize, shift: (i64, i64), bits: HeadBits) -> DenseSpec {
+    let (lo, hi) = match bits {
+        HeadBits::Eight => (-128, 127),
+        HeadBits::Sixteen => (-32768, 32767),
+    };
     DenseSpec {
-        weights: (0..rows * cols).map(|_| rng.int(-128, 127) as i8).collect(),
+        weights: (0..rows * cols).map(|_| rng.int(lo, hi) as i16).collect(),
         bias: (0..rows).map(|_| rng.int(-3000, 3000) as i32).collect(),
         multiplier: (0..rows).map(|_| rng.int(1 << 30, i32::MAX as i64) as i32).collect(),
         shift: (0..rows).map(|_| rng.int(shift.0, shift.1) as i8).collect(),
@@ -49,6 +58,12 @@ fn dense(rng: &mut Rng, rows: usize, cols: usize, shift: (i64, i64)) -> DenseSpe
 /// A random integer MLP. Shifts are chosen so activations use the int8 range without always
 /// saturating; saturation still happens and is part of the reference.
 pub fn random_mlp(d: &MlpDims, seed: u64) -> MlpSpec {
+    random_mlp_with(d, seed, HeadBits::Eight)
+}
+
+/// [`random_mlp`] with heads of `head_bits` weights; int16 heads get shifts 8 lower, so their
+/// ψ spans the same range.
+pub fn random_mlp_with(d: &MlpDims, seed: u64, head_bits: HeadBits) -> MlpSpec {
     let mut rng = Rng(seed);
     let trunks = match d.layout {
         TrunkLayout::Shared => 1,
@@ -78,7 +93,13 @@ pub fn random_mlp(d: &MlpDims, seed: u64) -> MlpSpec {
         })
         .collect();
     let h = d.hidden.last().copied().unwrap_or(d.inputs);
-    let heads = (0..d.policies).map(|_| dense(&mut rng, d.actions * d.features, h, (-6, -2))).collect();
+    let head_shift = match head_bits {
+        HeadBits::Eight => (-6, -2),
+        HeadBits::Sixteen => (-14, -10),
+    };
+    let heads = (0..d.policies)
+        .map(|_| dense_bits(&mut rng, d.actions * d.features, h, head_shift, head_bits))
+        .collect();
     MlpSpec {
         policies: d.policies,
         actions: d.actions,
@@ -90,6 +111,7 @@ pub fn random_mlp(d: &MlpDims, seed: u64) -> MlpSpec {
         input_quant,
         trunks,
         heads,
+        head_bits,
     }
 }
 

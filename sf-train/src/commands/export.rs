@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
+use sf_infer::mlp::HeadBits;
 use sf_train::quant::ptq::PtqOptions;
 use sf_train::quant::{export_checkpoint, export_report, golden_vectors, ExportOptions};
 
@@ -26,6 +27,11 @@ pub struct ExportCli {
     /// Fractional bits of w in the blob, 0..=15 (|w| must stay below 2^(15−f)).
     #[arg(long, default_value_t = 12, value_parser = clap::value_parser!(u8).range(0..=15))]
     pub w_frac_bits: u8,
+    /// Width of the ψ-head weights: 8, or 16 for a larger blob (the reacher's: 65 KB instead of
+    /// 37 KB) that agrees more often with f32, for boards with the flash (not the micro:bit).
+    /// The trunk stays int8; with a folded task a decision costs the same.
+    #[arg(long, default_value_t = 8, value_parser = parse_head_bits)]
+    pub head_bits: u8,
     /// Print the quantization report (held-out states, test tasks).
     #[arg(long)]
     pub report: bool,
@@ -44,6 +50,15 @@ pub struct ExportCli {
     /// Observations in the golden vectors.
     #[arg(long, default_value_t = 32, value_parser = super::positive)]
     pub golden_obs: usize,
+}
+
+/// `--head-bits`: 8 or 16.
+fn parse_head_bits(s: &str) -> Result<u8, String> {
+    match s {
+        "8" => Ok(8),
+        "16" => Ok(16),
+        _ => Err("must be 8 or 16".into()),
+    }
 }
 
 /// Writes `bytes` to `path` through a temporary file and a rename, so a reader never sees a
@@ -65,7 +80,11 @@ pub fn export(a: &ExportCli) -> anyhow::Result<ExitCode> {
     let opts = ExportOptions {
         calib: a.calib,
         seed: a.seed,
-        ptq: PtqOptions { w_frac_bits: a.w_frac_bits, ..PtqOptions::default() },
+        ptq: PtqOptions {
+            w_frac_bits: a.w_frac_bits,
+            head_bits: if a.head_bits == 16 { HeadBits::Sixteen } else { HeadBits::Eight },
+            ..PtqOptions::default()
+        },
     };
     let e = export_checkpoint(&checkpoint, &opts)?;
     let golden = match &a.golden {
@@ -78,9 +97,10 @@ pub fn export(a: &ExportCli) -> anyhow::Result<ExitCode> {
     let s = &e.quantized.scheme;
     if !a.json {
         println!(
-            "wrote {} ({} bytes): int8 MLP, obs Q.{}, ψ Q.{}, w Q.{}, calibrated on {} states",
+            "wrote {} ({} bytes): int8 MLP with {}-bit heads, obs Q.{}, ψ Q.{}, w Q.{}, calibrated on {} states",
             out.display(),
             e.quantized.blob.len(),
+            a.head_bits,
             s.obs_frac_bits,
             s.psi_frac_bits,
             s.w_frac_bits,

@@ -19,12 +19,13 @@
 //!   weights (`W' = W · diag(s)`) before the per-row weight scale is chosen.
 //! - **ψ heads** output int16 Q-format with `psi_frac_bits` chosen from the largest |ψ| seen
 //!   during calibration (× headroom), not int8: ψ·w then needs no further scale, and int8 ψ
-//!   would cost 5 bits of Q precision for no flash saving (the head weights stay int8).
+//!   would cost 5 bits of Q precision for no flash saving. The head weights are int8, or int16
+//!   with `head_bits = Sixteen` (`export --head-bits 16`).
 //! - **Bias range**: if `b / s_acc` would exceed `2^30` (the blob limit that keeps the int32
 //!   accumulator from overflowing), the row scale is raised to `|b| / 2^30` instead.
 
 use serde::Serialize;
-use sf_infer::mlp::{InputQuant, TrunkLayout};
+use sf_infer::mlp::{HeadBits, InputQuant, TrunkLayout};
 use sf_infer::quantize::{frac_bits_for, quantize_multiplier};
 use sf_infer::writer::{write_mlp, DenseSpec, HiddenSpec, MlpSpec};
 
@@ -42,12 +43,15 @@ pub struct PtqOptions {
     pub headroom: f64,
     /// Round weights with calibration-driven error feedback (GPTQ) instead of to nearest.
     pub error_feedback: bool,
+    /// Width of the ψ-head weights: 8 (every board) or 16 (a larger blob, for boards with the
+    /// flash; the trunk stays int8).
+    pub head_bits: HeadBits,
 }
 
 impl Default for PtqOptions {
-    /// w in Q3.12 (|w| < 8), 25 % headroom, error-feedback rounding.
+    /// w in Q3.12 (|w| < 8), 25 % headroom, error-feedback rounding, int8 heads.
     fn default() -> Self {
-        PtqOptions { w_frac_bits: 12, headroom: 1.25, error_feedback: true }
+        PtqOptions { w_frac_bits: 12, headroom: 1.25, error_feedback: true, head_bits: HeadBits::Eight }
     }
 }
 
@@ -155,6 +159,7 @@ pub fn quantize(policy: &SfPolicy, calib: &[Observation], opts: &PtqOptions) -> 
                 &in_scales,
                 &inputs[t][l],
                 opts.error_feedback,
+                WEIGHT_MAX_I8,
                 |_| 1.0 / out_scale,
                 &format!("trunk{t}.{l}"),
             )?;
@@ -167,6 +172,10 @@ pub fn quantize(policy: &SfPolicy, calib: &[Observation], opts: &PtqOptions) -> 
 
     // Heads: ψ in Q.psi_frac_bits, so M = s_acc · 2^psi_frac_bits.
     let psi_unit = 2f64.powi(i32::from(psi_frac_bits));
+    let head_max = match opts.head_bits {
+        HeadBits::Eight => WEIGHT_MAX_I8,
+        HeadBits::Sixteen => f64::from(i16::MAX),
+    };
     let heads = policy
         .heads
         .iter()
@@ -174,7 +183,8 @@ pub fn quantize(policy: &SfPolicy, calib: &[Observation], opts: &PtqOptions) -> 
         .map(|(j, head)| {
             let t = if trunks == 1 { 0 } else { j };
             let x = &inputs[t][shape.hidden.len()];
-            quantize_dense(head, &last_scales[t], x, opts.error_feedback, |_| psi_unit, &format!("head{j}"))
+            let name = format!("head{j}");
+            quantize_dense(head, &last_scales[t], x, opts.error_feedback, head_max, |_| psi_unit, &name)
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
 
@@ -192,6 +202,7 @@ pub fn quantize(policy: &SfPolicy, calib: &[Observation], opts: &PtqOptions) -> 
         input_quant,
         trunks: trunk_specs,
         heads,
+        head_bits: opts.head_bits,
     };
     let blob = write_mlp(&spec)
         .map_err(|e| anyhow::anyhow!("the quantized network does not form a valid blob: {e}"))?;
@@ -207,13 +218,18 @@ pub fn quantize(policy: &SfPolicy, calib: &[Observation], opts: &PtqOptions) -> 
     Ok(Quantized { spec, blob, scheme })
 }
 
-/// One dense block: `W' = W·diag(in_scales)`, per-row symmetric int8, bias in accumulator units,
-/// and `M_r = s_acc[r] · out_unit(r)` where `out_unit` converts reals to output LSBs.
+/// The largest int8 weight magnitude (symmetric: −128 is never used).
+const WEIGHT_MAX_I8: f64 = 127.0;
+
+/// One dense block: `W' = W·diag(in_scales)`, per-row symmetric weights in `±q_max` (127 for
+/// int8, 32767 for int16), bias in accumulator units, and `M_r = s_acc[r] · out_unit(r)` where
+/// `out_unit` converts reals to output LSBs.
 fn quantize_dense(
     layer: &DenseF32,
     in_scales: &[f64],
     calib_inputs: &[Vec<f32>],
     error_feedback: bool,
+    q_max: f64,
     out_unit: impl Fn(usize) -> f64,
     name: &str,
 ) -> anyhow::Result<DenseSpec> {
@@ -228,14 +244,14 @@ fn quantize_dense(
         let b = f64::from(layer.b[r]);
         let w_max = row.iter().map(|w| w.abs()).fold(0.0, f64::max);
         let bias_limit = f64::from(sf_infer::fixed::BIAS_LIMIT);
-        // The accumulator scale: weights use the int8 range, unless the bias would overflow.
-        let mut s_acc = (w_max / 127.0).max(b.abs() / bias_limit);
+        // The accumulator scale: weights use the whole range, unless the bias would overflow.
+        let mut s_acc = (w_max / q_max).max(b.abs() / bias_limit);
         if s_acc == 0.0 {
             s_acc = 1e-9;
         }
         match &feedback {
-            Some(f) => out.weights.extend(f.round_row(&row, s_acc)),
-            None => out.weights.extend(row.iter().map(|w| (w / s_acc).round().clamp(-127.0, 127.0) as i8)),
+            Some(f) => out.weights.extend(f.round_row(&row, s_acc, q_max)),
+            None => out.weights.extend(row.iter().map(|w| (w / s_acc).round().clamp(-q_max, q_max) as i16)),
         }
         out.bias.push((b / s_acc).round().clamp(-bias_limit, bias_limit) as i32);
         let (m, s) = multiplier(s_acc * out_unit(r), || format!("{name} row {r}"))?;
@@ -285,17 +301,17 @@ impl ErrorFeedback {
         Ok(ErrorFeedback { u: chol.l().transpose() })
     }
 
-    fn round_row(&self, row: &[f64], scale: f64) -> Vec<i8> {
+    fn round_row(&self, row: &[f64], scale: f64, q_max: f64) -> Vec<i16> {
         let mut w: Vec<f64> = row.iter().map(|w| w / scale).collect();
         let n = w.len();
         let mut q = Vec::with_capacity(n);
         for i in 0..n {
-            let qi = w[i].round().clamp(-127.0, 127.0);
+            let qi = w[i].round().clamp(-q_max, q_max);
             let e = (w[i] - qi) / self.u[(i, i)];
             for (j, wj) in w.iter_mut().enumerate().skip(i + 1) {
                 *wj -= e * self.u[(i, j)];
             }
-            q.push(qi as i8);
+            q.push(qi as i16);
         }
         q
     }
