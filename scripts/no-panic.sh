@@ -7,25 +7,29 @@
 # `gpi_folded`, `q_values_folded`), every accessor, `Task`, the integer kernels of `fixed`, and
 # the wire protocol (`FrameReader::push`, `decode`, `encode`). Its panic handler calls
 # `sf_infer_panic_path_reachable`, a symbol defined nowhere. Built with fat LTO, one codegen
-# unit, opt-level 3 and panic = "abort", the handler survives, and the link fails, exactly when
-# some panic (bounds check, unwrap, division by zero, slice length assertion, ...) is not
-# proved dead by the optimiser.
+# unit and panic = "abort", the handler survives, and the link fails, exactly when some panic
+# (bounds check, unwrap, division by zero, slice length assertion, ...) is not proved dead by
+# the optimiser.
 #
-# It checks thumbv7em-none-eabihf (Cortex-M4F) and thumbv6m-none-eabi (Cortex-M0, where
-# 64-bit arithmetic is library calls), then a self-test: with `--features canary` the probe
-# adds one unremovable panic, and the link must fail, or the proof would be vacuous.
+# It checks each core at the opt-level its firmware ships with (firmware-example/.cargo/
+# config.toml): thumbv7em-none-eabihf (Cortex-M4F) and thumbv6m-none-eabi (Cortex-M0, where
+# 64-bit arithmetic is library calls) at "s", thumbv7m-none-eabi (Cortex-M3) at 3, and the two
+# "s" targets at 3 as well; then a self-test: with `--features canary` the probe adds one
+# unremovable panic, and the link must fail, or the proof would be vacuous.
 #
 # Scope: the release configuration (overflow checks off, as in the firmware: arithmetic wraps,
-# which is not a panic). At opt-level "s" (the firmware's size setting) LLVM keeps a few
-# bounds checks it proves at opt-level 3, in postcard's varint writer and core's `Zip`, that a
-# weaker optimiser cannot discharge; those are the same unreachable code, so the proof runs at 3.
+# which is not a panic). At "s" LLVM proves less than at 3; the two sites it could not
+# discharge there (postcard's varint writer and core's `Zip::new`) are avoided in sf-infer
+# (`wire/ser.rs`, `Dense::rows`), so both settings pass.
 #
 # On failure it lists each remaining panic call site with its inlining chain (needs
 # llvm-objdump and llvm-addr2line), so the path can be found and fixed.
 set -euo pipefail
 cd "$(dirname "$0")/../no-panic-probe"
 
-TARGETS=(thumbv7em-none-eabihf thumbv6m-none-eabi)
+TARGETS=(thumbv7em-none-eabihf thumbv6m-none-eabi thumbv7m-none-eabi)
+# target:opt-level, the shipped setting of each core first.
+BUILDS=(thumbv7em-none-eabihf:s thumbv6m-none-eabi:s thumbv7m-none-eabi:3 thumbv7em-none-eabihf:3 thumbv6m-none-eabi:3)
 SYMBOL=sf_infer_panic_path_reachable
 
 installed=$(rustup target list --installed)
@@ -39,12 +43,12 @@ trap 'rm -f "$log"' EXIT
 # Prints every call of a core panic function in a probe linked with the symbol defined, with
 # the source lines (innermost first) that lead to it.
 locate() {
-    local t=$1 dir=target/no-panic-locate
+    local t=$1 opt=$2 dir=target/no-panic-locate
     if ! command -v llvm-objdump >/dev/null || ! command -v llvm-addr2line >/dev/null; then
         echo "(install llvm to list the panic call sites: apt-get install llvm)" >&2
         return
     fi
-    CARGO_PROFILE_RELEASE_DEBUG=line-tables-only \
+    CARGO_PROFILE_RELEASE_OPT_LEVEL=$opt CARGO_PROFILE_RELEASE_DEBUG=line-tables-only \
         RUSTFLAGS="-C link-arg=--defsym=$SYMBOL=0" \
         cargo build --quiet --release --target "$t" --target-dir "$dir" >&2
     local bin=$dir/$t/release/no-panic-probe
@@ -60,23 +64,27 @@ locate() {
 }
 
 status=0
-for t in "${TARGETS[@]}"; do
-    if cargo build --release --target "$t" >"$log" 2>&1; then
-        echo "no-panic: $t: probe links, no panic path reachable from sf-infer's public API"
+for b in "${BUILDS[@]}"; do
+    t=${b%%:*} opt=${b##*:}
+    # One target dir per opt-level, so the two settings do not rebuild each other.
+    if CARGO_PROFILE_RELEASE_OPT_LEVEL=$opt cargo build --release --target "$t" --target-dir "target/opt-$opt" \
+        >"$log" 2>&1; then
+        echo "no-panic: $t, opt-level $opt: probe links, no panic path reachable from sf-infer's public API"
     elif grep -q "undefined symbol: $SYMBOL" "$log"; then
-        echo "no-panic: $t: FAILED: a panic path is reachable from sf-infer's public API" >&2
+        echo "no-panic: $t, opt-level $opt: FAILED: a panic path is reachable from sf-infer's public API" >&2
         echo "  (the probe's panic handler survived optimisation, so '$SYMBOL' is referenced)" >&2
-        locate "$t"
+        locate "$t" "$opt"
         status=1
     else
         cat "$log" >&2
-        echo "no-panic: $t: the probe failed to build for another reason (above)" >&2
+        echo "no-panic: $t, opt-level $opt: the probe failed to build for another reason (above)" >&2
         status=1
     fi
 done
 
 # Self-test: one panic the optimiser cannot remove must fail the link.
-if cargo build --release --target "${TARGETS[0]}" --features canary >"$log" 2>&1; then
+if CARGO_PROFILE_RELEASE_OPT_LEVEL=s cargo build --release --target "${TARGETS[0]}" --target-dir target/opt-s \
+    --features canary >"$log" 2>&1; then
     echo "no-panic: self-test FAILED: the probe linked with a reachable panic: the proof is vacuous" >&2
     status=1
 elif grep -q "undefined symbol: $SYMBOL" "$log"; then

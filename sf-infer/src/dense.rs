@@ -83,14 +83,26 @@ impl<'a> Dense<'a> {
         }
     }
 
-    /// Iterates `(weights, bias, multiplier, shift)` per row.
+    /// Iterates `(weights, bias, multiplier, shift)` per row (`shift.len()` rows; the parser
+    /// has checked the other arrays' lengths, and a row past them would read as zeros).
+    ///
+    /// Indexed rather than a `zip` of `chunks_exact`: at opt-level "s" LLVM keeps `Zip::new`
+    /// out of line, where the chunk size is no longer a known non-zero constant, and its
+    /// division-by-zero check was the one panic path of sf-infer's own code that the
+    /// link-time proof (`scripts/no-panic.sh`) could not discharge at the firmware's setting.
     #[inline]
     pub(crate) fn rows(&self) -> impl Iterator<Item = (&'a [u8], i32, i32, i8)> + 'a {
-        self.weights
-            .chunks_exact(self.stride().max(1))
-            .zip(self.bias.chunks_exact(4))
-            .zip(self.multiplier.chunks_exact(4).zip(self.shift))
-            .map(|((w, b), (m, &s))| (w, le_i32(b), le_i32(m), s as i8))
+        let (weights, bias, multiplier, shift, stride) =
+            (self.weights, self.bias, self.multiplier, self.shift, self.stride());
+        (0..shift.len()).map(move |r| {
+            let word = |a: &[u8]| a.get(4 * r..4 * r + 4).map_or(0, le_i32);
+            (
+                weights.get(r * stride..(r + 1) * stride).unwrap_or(&[]),
+                word(bias),
+                word(multiplier),
+                shift.get(r).map_or(0, |&s| s as i8),
+            )
+        })
     }
 
     /// Runs `f(r, acc, bias, multiplier, shift)` for each block of rows `r .. r + acc.len()` in

@@ -120,7 +120,7 @@ impl<'a> MlpModel<'a> {
         if [m.obs_frac_bits, m.psi_frac_bits, m.w_frac_bits].iter().any(|&f| f > MAX_FRAC_BITS) {
             return Err(Error::FracBitsOutOfRange);
         }
-        if m.hidden_widths.len() % 2 != 0 {
+        if !m.hidden_widths.len().is_multiple_of(2) {
             return Err(Error::PayloadLengthMismatch(Array::HiddenWidths));
         }
         let layers = m.hidden_widths.len() / 2;

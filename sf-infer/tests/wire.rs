@@ -185,3 +185,130 @@ fn error_codes_are_distinct_and_named_after_their_variant() {
     assert_eq!(Error::code_name(0), "unknown");
     assert_eq!(Error::code_name(200), "unknown");
 }
+
+/// The written-out `Serialize` of both message enums (`sf-infer/src/wire/ser.rs`, there for the
+/// no-panic proof at opt-level "s") writes exactly the bytes of postcard's derive: compared on
+/// every variant over edge and random field values. The mirror enums are converted by exhaustive
+/// matches, so a new variant does not compile until it is mirrored here.
+mod written_out_serialize_matches_the_derive {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[derive(serde::Serialize)]
+    enum HostMirror {
+        Ping,
+        SetTask { w: heapless::Vec<i16, 32> },
+        Observe { seq: u32, obs: heapless::Vec<i16, 64> },
+        SetMode { folded: bool },
+        GetStats,
+    }
+
+    #[derive(serde::Serialize)]
+    enum DeviceMirror {
+        Ready { kind: u8, policies: u8, actions: u8, features: u8, inputs: u8, blob_crc: u32 },
+        Pong,
+        TaskSet { ticks: u32 },
+        Action { seq: u32, action: u8, policy: u8, q: i64, ticks: u32 },
+        Error { seq: u32, code: u8 },
+        Stats { stack_peak_bytes: u32, frames_ok: u32, frames_bad: u32, decisions: u32 },
+    }
+
+    fn host_mirror(m: &HostMsg) -> HostMirror {
+        match m.clone() {
+            HostMsg::Ping => HostMirror::Ping,
+            HostMsg::SetTask { w } => HostMirror::SetTask { w: heapless::Vec::from_slice(&w).unwrap() },
+            HostMsg::Observe { seq, obs } => {
+                HostMirror::Observe { seq, obs: heapless::Vec::from_slice(&obs).unwrap() }
+            }
+            HostMsg::SetMode { folded } => HostMirror::SetMode { folded },
+            HostMsg::GetStats => HostMirror::GetStats,
+        }
+    }
+
+    fn device_mirror(m: &DeviceMsg) -> DeviceMirror {
+        match *m {
+            DeviceMsg::Ready { kind, policies, actions, features, inputs, blob_crc } => {
+                DeviceMirror::Ready { kind, policies, actions, features, inputs, blob_crc }
+            }
+            DeviceMsg::Pong => DeviceMirror::Pong,
+            DeviceMsg::TaskSet { ticks } => DeviceMirror::TaskSet { ticks },
+            DeviceMsg::Action { seq, action, policy, q, ticks } => {
+                DeviceMirror::Action { seq, action, policy, q, ticks }
+            }
+            DeviceMsg::Error { seq, code } => DeviceMirror::Error { seq, code },
+            DeviceMsg::Stats { stack_peak_bytes, frames_ok, frames_bad, decisions } => {
+                DeviceMirror::Stats { stack_peak_bytes, frames_ok, frames_bad, decisions }
+            }
+        }
+    }
+
+    fn same_bytes<A: serde::Serialize, B: serde::Serialize>(
+        ours: &A,
+        derived: &B,
+    ) -> Result<(), TestCaseError> {
+        let (mut a, mut b) = ([0u8; 512], [0u8; 512]);
+        let a = postcard::to_slice(ours, &mut a).unwrap();
+        let b = postcard::to_slice(derived, &mut b).unwrap();
+        prop_assert_eq!(&*a, &*b);
+        Ok(())
+    }
+
+    fn int<T: Arbitrary + Copy + 'static>(edges: &'static [T]) -> impl Strategy<Value = T> {
+        prop_oneof![proptest::sample::select(edges), any::<T>()]
+    }
+
+    fn device_msg() -> impl Strategy<Value = DeviceMsg> {
+        const U32: &[u32] =
+            &[0, 1, 127, 128, 16_383, 16_384, (1 << 21) - 1, 1 << 21, (1 << 28) - 1, 1 << 28, u32::MAX];
+        const I64: &[i64] = &[0, 1, -1, 63, -64, 64, -65, 1 << 40, i64::MAX, i64::MIN, i64::MIN + 1];
+        let (u, q, b) = (|| int(U32), || int(I64), || any::<u8>());
+        prop_oneof![
+            (b(), b(), b(), b(), b(), u()).prop_map(
+                |(kind, policies, actions, features, inputs, blob_crc)| {
+                    DeviceMsg::Ready { kind, policies, actions, features, inputs, blob_crc }
+                }
+            ),
+            Just(DeviceMsg::Pong),
+            u().prop_map(|ticks| DeviceMsg::TaskSet { ticks }),
+            (u(), b(), b(), q(), u()).prop_map(|(seq, action, policy, q, ticks)| DeviceMsg::Action {
+                seq,
+                action,
+                policy,
+                q,
+                ticks
+            }),
+            (u(), b()).prop_map(|(seq, code)| DeviceMsg::Error { seq, code }),
+            (u(), u(), u(), u()).prop_map(|(stack_peak_bytes, frames_ok, frames_bad, decisions)| {
+                DeviceMsg::Stats { stack_peak_bytes, frames_ok, frames_bad, decisions }
+            }),
+        ]
+    }
+
+    fn host_msg() -> impl Strategy<Value = HostMsg> {
+        const I16: &[i16] = &[0, 1, -1, 63, -64, 64, -65, 8191, -8192, 8192, i16::MAX, i16::MIN];
+        let values = |n: usize| proptest::collection::vec(int(I16), 0..=n);
+        prop_oneof![
+            Just(HostMsg::Ping),
+            values(32).prop_map(|w| HostMsg::SetTask { w: heapless::Vec::from_slice(&w).unwrap() }),
+            (int(&[0u32, 127, 128, u32::MAX]), values(64)).prop_map(|(seq, obs)| HostMsg::Observe {
+                seq,
+                obs: heapless::Vec::from_slice(&obs).unwrap()
+            }),
+            any::<bool>().prop_map(|folded| HostMsg::SetMode { folded }),
+            Just(HostMsg::GetStats),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(if cfg!(miri) { 16 } else { 2048 }))]
+        #[test]
+        fn device_messages(m in device_msg()) {
+            same_bytes(&m, &device_mirror(&m))?;
+        }
+
+        #[test]
+        fn host_messages(m in host_msg()) {
+            same_bytes(&m, &host_mirror(&m))?;
+        }
+    }
+}

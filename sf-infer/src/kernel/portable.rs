@@ -7,14 +7,10 @@ use super::ROWS;
 
 /// One group of four: int8 weights in blob order, x̃ in kernel order (`[x̃0, x̃2, x̃1, x̃3]`).
 #[inline(always)]
-fn group_i8(w: &[u8], x: &[i16]) -> i32 {
-    match (w, x) {
-        ([w0, w1, w2, w3], [x0, x2, x1, x3]) => {
-            let p = |w: u8, x: i16| i32::from(w as i8) * i32::from(x);
-            p(*w0, *x0).wrapping_add(p(*w1, *x1)).wrapping_add(p(*w2, *x2)).wrapping_add(p(*w3, *x3))
-        }
-        _ => 0,
-    }
+fn group_i8(w: &[u8; 4], x: &[i16; 4]) -> i32 {
+    let ([w0, w1, w2, w3], [x0, x2, x1, x3]) = (w, x);
+    let p = |w: u8, x: i16| i32::from(w as i8) * i32::from(x);
+    p(*w0, *x0).wrapping_add(p(*w1, *x1)).wrapping_add(p(*w2, *x2)).wrapping_add(p(*w3, *x3))
 }
 
 /// One group of four int16 weights and x̃, both in kernel order.
@@ -44,32 +40,44 @@ fn rows3<T>(w: &[T], cols: usize) -> Option<(&[T], &[T], &[T])> {
 }
 
 /// See [`super::dot3_i8`].
-#[inline]
+// Where assembly runs the common shapes, this is the fallback: out of line, so it does not
+// crowd the registers of the assembly path it sits beside (inline, it cost the M4F's folded
+// decision 1 %).
+#[cfg_attr(any(sf_dsp, sf_v6m), inline(never))]
+#[cfg_attr(not(any(sf_dsp, sf_v6m)), inline)]
 pub(super) fn dot3_i8(w: &[u8], cols: usize, xt: &[i16]) -> [i32; ROWS] {
     let (Some((r0, r1, r2)), Some(x)) = (rows3(w, cols), xt.get(..cols)) else {
         return [0; ROWS];
     };
     let (mut a0, mut a1, mut a2) = (0i32, 0i32, 0i32);
-    let (g0, g1, g2, gx) = (r0.chunks_exact(4), r1.chunks_exact(4), r2.chunks_exact(4), x.chunks_exact(4));
-    let tails = (g0.remainder(), g1.remainder(), g2.remainder(), gx.remainder());
-    for (((w0, w1), w2), x) in g0.zip(g1).zip(g2).zip(gx) {
+    // Groups as fixed arrays (`as_chunks`) rather than a `zip` of `chunks_exact`, which at
+    // opt-level "s" stays out of line and divides by a chunk size it no longer knows is
+    // non-zero: a panic path the link-time proof (`scripts/no-panic.sh`) cannot discharge.
+    let ((g0, t0), (g1, t1), (g2, t2), (gx, tx)) =
+        (r0.as_chunks::<4>(), r1.as_chunks::<4>(), r2.as_chunks::<4>(), x.as_chunks::<4>());
+    // An index loop to the shortest length: no `Zip` at all, and no bounds check left in it.
+    let n = gx.len().min(g0.len()).min(g1.len()).min(g2.len());
+    for i in 0..n {
+        let (Some(w0), Some(w1), Some(w2), Some(x)) = (g0.get(i), g1.get(i), g2.get(i), gx.get(i)) else {
+            break;
+        };
         a0 = a0.wrapping_add(group_i8(w0, x));
         a1 = a1.wrapping_add(group_i8(w1, x));
         a2 = a2.wrapping_add(group_i8(w2, x));
     }
-    [
-        a0.wrapping_add(tail_i8(tails.0, tails.3)),
-        a1.wrapping_add(tail_i8(tails.1, tails.3)),
-        a2.wrapping_add(tail_i8(tails.2, tails.3)),
-    ]
+    [a0.wrapping_add(tail_i8(t0, tx)), a1.wrapping_add(tail_i8(t1, tx)), a2.wrapping_add(tail_i8(t2, tx))]
 }
 
 /// See [`super::dot1_i8`].
 #[inline(always)]
 pub(super) fn dot1_i8(w: &[u8], xt: &[i16]) -> i32 {
-    let (gw, gx) = (w.chunks_exact(4), xt.chunks_exact(4));
-    let tail = tail_i8(gw.remainder(), gx.remainder());
-    gw.zip(gx).fold(tail, |acc, (w, x)| acc.wrapping_add(group_i8(w, x)))
+    let ((gw, tw), (gx, tx)) = (w.as_chunks::<4>(), xt.as_chunks::<4>());
+    let mut acc = tail_i8(tw, tx);
+    for i in 0..gw.len().min(gx.len()) {
+        let (Some(w), Some(x)) = (gw.get(i), gx.get(i)) else { break };
+        acc = acc.wrapping_add(group_i8(w, x));
+    }
+    acc
 }
 
 /// See [`super::dot3_i16`].

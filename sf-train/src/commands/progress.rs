@@ -68,7 +68,7 @@ impl Progress {
     /// Whether `update` at `pos` would show anything; lets callers skip formatting.
     pub fn wants(&self, pos: usize) -> bool {
         match &self.mode {
-            Mode::Bar(_, stride) => pos % *stride == 0 || pos == self.total,
+            Mode::Bar(_, stride) => pos.is_multiple_of(*stride) || pos == self.total,
             Mode::Lines { next, .. } => pos >= *next || pos == self.total,
             Mode::Quiet => false,
         }

@@ -323,7 +323,7 @@ impl Trainer {
         self.opt.set_learning_rate(lr);
         self.opt.backward_step(&loss)?;
         self.updates += 1;
-        if self.updates % self.cfg.target_sync == 0 {
+        if self.updates.is_multiple_of(self.cfg.target_sync) {
             copy_vars(&self.online, &self.target)?;
         }
         Ok(value)
@@ -497,10 +497,10 @@ impl Trainer {
                     v.set(&(v.as_tensor() * f64::NAN)?)?;
                 }
             }
-            if self.step % 1000 == 0 && !all_finite(&self.online)? {
+            if self.step.is_multiple_of(1000) && !all_finite(&self.online)? {
                 return Err(self.non_finite("weights").into());
             }
-            if self.step % self.cfg.eval_every == 0 || self.step == total {
+            if self.step.is_multiple_of(self.cfg.eval_every) || self.step == total {
                 let r = self.evaluate(task)?;
                 let loss = if self.loss_n > 0 { self.loss_sum / self.loss_n as f64 } else { f64::NAN };
                 self.history.push(EvalPoint { step: self.step, task, eval_return: r, loss });
@@ -508,7 +508,7 @@ impl Trainer {
                 self.loss_n = 0;
                 last_eval = Some(r);
             }
-            if self.step % self.cfg.checkpoint_every == 0 || self.step == end {
+            if self.step.is_multiple_of(self.cfg.checkpoint_every) || self.step == end {
                 self.checkpoint(started)?;
             }
             progress(Progress {

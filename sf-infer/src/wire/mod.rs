@@ -28,8 +28,10 @@ pub const MAX_FRAME: usize = 256;
 /// `seq` of an [`DeviceMsg::Error`] answering a frame that could not be read at all.
 pub const SEQ_UNKNOWN: u32 = 0;
 
-/// Host → device.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+mod ser;
+
+/// Host → device. Its `Serialize` is written out in `ser` (the same bytes as postcard's derive).
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
 pub enum HostMsg {
     /// Liveness check; answered by [`DeviceMsg::Pong`].
     Ping,
@@ -56,12 +58,12 @@ pub enum HostMsg {
     GetStats,
 }
 
-/// Device → host.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+/// Device → host. Its `Serialize` is written out in `ser` (the same bytes as postcard's derive).
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
 pub enum DeviceMsg {
     /// Sent once at boot after the blob validated.
     Ready {
-        /// Model kind byte (0 tabular, 1 MLP).
+        /// Model kind byte (0 tabular, 1 MLP, 2 MLP with int16 heads).
         kind: u8,
         /// P.
         policies: u8,
