@@ -4,6 +4,7 @@
 //!   regression, export to `sf-infer` tabular blobs, the four-room demo.
 //! - [`demo`]: the main job on built-in defaults.
 //! - [`setup`]: what the hardware-in-the-loop step needs beyond Rust, checked or installed first.
+//! - [`sweep`]: many training runs from one spec, on this machine or as a Slurm job array.
 
 pub mod deep;
 pub mod demo;
@@ -14,4 +15,5 @@ pub mod plot;
 pub mod quant;
 pub mod reacher;
 pub mod setup;
+pub mod sweep;
 pub mod tabular;
