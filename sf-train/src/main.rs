@@ -59,6 +59,9 @@ enum Command {
     /// Old spelling of `sf-train reacher export`, kept for one release.
     #[command(hide = true)]
     Export(commands::export::ExportCli),
+    /// Many `reacher train` runs from one spec (configs × varied keys × seeds), here or on Slurm;
+    /// resubmitting skips finished jobs and resumes interrupted ones.
+    Sweep(commands::sweep::SweepCli),
     /// Hardware-in-the-loop: the reacher on the host drives the firmware in QEMU over its UART.
     Hil(commands::hil::HilCli),
     /// Show what blobs hold and cost; exits non-zero if any is invalid.
@@ -114,6 +117,7 @@ fn main() -> ExitCode {
         }
         Command::Inspect { files, json } => commands::export::inspect(&files, json),
         Command::Hil(a) => commands::hil::hil(&a),
+        Command::Sweep(a) => commands::sweep::sweep(&a),
     };
     match result {
         Ok(code) => code,

@@ -217,16 +217,26 @@ pub fn eval(
     Ok(ExitCode::SUCCESS)
 }
 
-/// `reacher results`.
+/// `reacher results`: the transfer experiment of `runs`, or, when `runs` is a sweep folder
+/// (it holds `sweep.json`), the sweep's finished jobs.
 pub fn results(
     runs: &Path,
-    seeds: &str,
+    seeds: Option<&str>,
     episodes: usize,
     epsilon: Option<f64>,
     out: &Path,
 ) -> anyhow::Result<ExitCode> {
     use sf_train::deep::results::{collect, load_policy};
+    if runs.join(sf_train::sweep::spec::MANIFEST).exists() {
+        anyhow::ensure!(
+            seeds.is_none(),
+            "--seeds: {} is a sweep folder, whose jobs name their own seeds; leave --seeds out",
+            runs.display()
+        );
+        return sweep_results(runs, episodes, epsilon, out);
+    }
     let seeds: Vec<u64> = seeds
+        .unwrap_or(DEFAULT_SEEDS)
         .split(',')
         .map(|s| s.trim().parse().with_context(|| format!("--seeds: {s:?}")))
         .collect::<anyhow::Result<_>>()?;
@@ -243,5 +253,56 @@ pub fn results(
         );
     }
     println!("mean normalized zero-shot GPI return: {:.3} ± {:.3} over {} seeds", r.mean, r.std, seeds.len());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `reacher results --seeds` when not given (for a transfer experiment).
+pub const DEFAULT_SEEDS: &str = "0,1,2";
+
+/// `reacher results --runs SWEEP`: merges the sweep's finished jobs into
+/// `out/sweep-results.json` and `out/sweep-returns.png`, and prints a line per job and per
+/// variant.
+pub fn sweep_results(
+    dir: &Path,
+    episodes: usize,
+    epsilon: Option<f64>,
+    out: &Path,
+) -> anyhow::Result<ExitCode> {
+    use sf_train::deep::results::{collect_sweep, plot_sweep};
+    let r = collect_sweep(dir, episodes, epsilon)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating --out {}", out.display()))?;
+    sf_train::sweep::spec::write_atomic(
+        &out.join("sweep-results.json"),
+        serde_json::to_string_pretty(&r)?.as_bytes(),
+    )?;
+    plot_sweep(&r, out)?;
+    let width = r.variants.iter().map(|v| v.variant.len()).max().unwrap_or(0);
+    for j in &r.jobs {
+        println!(
+            "{:<width$} s{:<3} GPI {:>7.2}  best source {:>7.2}  random {:>7.2}  (mean over the 8 test targets)",
+            j.variant, j.seed, j.gpi, j.best_source, j.random
+        );
+    }
+    for v in &r.variants {
+        println!(
+            "{:<width$} GPI {:>7.2} ± {:<5.2} over {} seed(s); best source {:.2}, random {:.2}",
+            v.variant,
+            v.gpi_mean,
+            v.gpi_std,
+            v.seeds.len(),
+            v.best_source_mean,
+            v.random_mean
+        );
+    }
+    if !r.unfinished.is_empty() {
+        println!("not merged, not finished: {}", r.unfinished.join(", "));
+    }
+    println!(
+        "merged {} of {} jobs of sweep {} into {}",
+        r.jobs.len(),
+        r.jobs.len() + r.unfinished.len(),
+        r.sweep,
+        out.join("sweep-results.json").display()
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -5,6 +5,7 @@ pub mod export;
 pub mod hil;
 pub mod progress;
 pub mod reacher;
+pub mod sweep;
 pub mod tabular;
 
 use std::path::{Path, PathBuf};

@@ -57,14 +57,15 @@ pub enum ReacherCmd {
         learn_steps: usize,
     },
     /// Collect the transfer experiment (bench/reacher_transfer.sh) into results/ and plots; every
-    /// run must have finished.
+    /// run must have finished. Given a sweep folder (`sf-train sweep`), merge its finished jobs.
     Results {
-        /// Directory holding sfdqn-s{seed} and dqn-t{k}-s{seed}.
+        /// Directory holding sfdqn-s{seed} and dqn-t{k}-s{seed}, or a sweep folder (it holds
+        /// sweep.json).
         #[arg(long, default_value = "runs")]
         runs: PathBuf,
-        /// Seeds, comma-separated.
-        #[arg(long, default_value = "0,1,2")]
-        seeds: String,
+        /// Seeds, comma-separated [default: 0,1,2]; a sweep folder's jobs name their own.
+        #[arg(long)]
+        seeds: Option<String>,
         /// Evaluation episodes per task.
         #[arg(long, default_value_t = 30, value_parser = super::positive)]
         episodes: usize,
@@ -176,7 +177,7 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
         }
         ReacherCmd::Export(a) => return super::export::export(&a),
         ReacherCmd::Results { runs, seeds, episodes, out, epsilon } => {
-            return super::deep::results(&runs, &seeds, episodes, epsilon, &out)
+            return super::deep::results(&runs, seeds.as_deref(), episodes, epsilon, &out)
         }
         ReacherCmd::Average { run, out } => {
             let command = format!("sf-train reacher average --run {} --out {}", run.display(), out.display());

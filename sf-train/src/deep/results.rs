@@ -209,3 +209,198 @@ pub fn plot(
         &series,
     )
 }
+
+/// One finished job of a sweep, on the 8 test tasks.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SweepJobResult {
+    /// The job's array index.
+    pub index: usize,
+    /// Its variant.
+    pub variant: String,
+    /// The variant's varied values (`lr = 0.001`).
+    pub values: Vec<String>,
+    /// Seed.
+    pub seed: u64,
+    /// Run directory, relative to the sweep folder.
+    pub run: std::path::PathBuf,
+    /// Per test target: zero-shot GPI, best single source and random returns.
+    pub targets: Vec<TargetReturns>,
+    /// Means over the test targets.
+    pub gpi: f64,
+    /// Mean best single source.
+    pub best_source: f64,
+    /// Mean random.
+    pub random: f64,
+    /// Training wall time (s).
+    pub wall_seconds: f64,
+}
+
+/// One test target of one job.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TargetReturns {
+    /// Target index.
+    pub target: usize,
+    /// Zero-shot GPI return.
+    pub gpi: f64,
+    /// Best single source's return.
+    pub best_source: f64,
+    /// Random policy's return.
+    pub random: f64,
+}
+
+/// One variant over its seeds.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SweepVariantSummary {
+    /// Variant name.
+    pub variant: String,
+    /// Its varied values.
+    pub values: Vec<String>,
+    /// Finished seeds.
+    pub seeds: Vec<u64>,
+    /// Mean over seeds of the mean GPI return over the test targets.
+    pub gpi_mean: f64,
+    /// Sample standard deviation over seeds (0 with one seed).
+    pub gpi_std: f64,
+    /// Mean best single source over seeds.
+    pub best_source_mean: f64,
+    /// Mean random over seeds.
+    pub random_mean: f64,
+}
+
+/// A sweep's merged results (`sweep-results.json`). Returns are raw (undiscounted, 100
+/// steps): a sweep trains no DQN baselines, so nothing is normalized.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SweepResults {
+    /// The sweep's name.
+    pub sweep: String,
+    /// Evaluation episodes per entry.
+    pub episodes: usize,
+    /// As [`TransferResults::epsilon_override`].
+    pub epsilon_override: Option<f64>,
+    /// Every finished job, in index order.
+    pub jobs: Vec<SweepJobResult>,
+    /// Jobs left out because they have not finished (`VARIANT sSEED`).
+    pub unfinished: Vec<String>,
+    /// One entry per variant with at least one finished job, in the sweep's order.
+    pub variants: Vec<SweepVariantSummary>,
+}
+
+/// Merges the finished jobs of the sweep folder `dir` (it holds `sweep.json`): each is
+/// evaluated on the 8 test targets as [`collect`] does, with episode starts fixed by
+/// `1000 + seed`. A job that has not finished is listed in `unfinished`, not evaluated.
+pub fn collect_sweep(dir: &Path, episodes: usize, epsilon: Option<f64>) -> anyhow::Result<SweepResults> {
+    if let Some(e) = epsilon {
+        check_epsilon("the evaluation ε", e).map_err(anyhow::Error::msg)?;
+    }
+    let manifest = crate::sweep::spec::read_manifest(dir)?;
+    let ws: Vec<Vec<f64>> = TEST_TARGETS.iter().map(|&k| one_hot(k)).collect();
+    let mut jobs = Vec::new();
+    let mut unfinished = Vec::new();
+    for j in &manifest.jobs {
+        let run = dir.join(&j.run);
+        let label = format!("{} s{}", j.variant, j.seed);
+        if !run.join("latest").exists() {
+            unfinished.push(label);
+            continue;
+        }
+        let (policy, meta) = load_policy(&run)?;
+        if meta.step < meta.total_steps() {
+            unfinished.push(label);
+            continue;
+        }
+        let report = evaluate(
+            &policy,
+            &meta.tasks,
+            &meta.config.reacher,
+            &ws,
+            episodes,
+            1000 + j.seed,
+            epsilon.unwrap_or(meta.config.epsilon_test),
+        );
+        let targets: Vec<TargetReturns> = report
+            .tasks
+            .iter()
+            .zip(TEST_TARGETS.iter())
+            .map(|(t, &k)| TargetReturns {
+                target: k,
+                gpi: t.gpi_return,
+                best_source: t.source_returns.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                random: t.random_return,
+            })
+            .collect();
+        let mean =
+            |f: &dyn Fn(&TargetReturns) -> f64| targets.iter().map(f).sum::<f64>() / targets.len() as f64;
+        jobs.push(SweepJobResult {
+            index: j.index,
+            variant: j.variant.clone(),
+            values: j.values.clone(),
+            seed: j.seed,
+            run: j.run.clone(),
+            gpi: mean(&|t| t.gpi),
+            best_source: mean(&|t| t.best_source),
+            random: mean(&|t| t.random),
+            targets,
+            wall_seconds: meta.wall_seconds,
+        });
+    }
+    anyhow::ensure!(
+        !jobs.is_empty(),
+        "{}: none of the sweep's {} jobs has finished",
+        dir.display(),
+        manifest.jobs.len()
+    );
+    let mut variants: Vec<SweepVariantSummary> = Vec::new();
+    for j in &manifest.jobs {
+        if variants.iter().any(|v| v.variant == j.variant) {
+            continue;
+        }
+        let done: Vec<&SweepJobResult> = jobs.iter().filter(|r| r.variant == j.variant).collect();
+        if done.is_empty() {
+            continue;
+        }
+        let n = done.len() as f64;
+        let gpi_mean = done.iter().map(|r| r.gpi).sum::<f64>() / n;
+        let var = done.iter().map(|r| (r.gpi - gpi_mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+        variants.push(SweepVariantSummary {
+            variant: j.variant.clone(),
+            values: j.values.clone(),
+            seeds: done.iter().map(|r| r.seed).collect(),
+            gpi_mean,
+            gpi_std: var.sqrt(),
+            best_source_mean: done.iter().map(|r| r.best_source).sum::<f64>() / n,
+            random_mean: done.iter().map(|r| r.random).sum::<f64>() / n,
+        });
+    }
+    Ok(SweepResults { sweep: manifest.name, episodes, epsilon_override: epsilon, jobs, unfinished, variants })
+}
+
+/// `sweep-returns.png` in `out`: per variant, the mean zero-shot GPI return over the test
+/// targets (error bars: sd over seeds), the best single source and random.
+pub fn plot_sweep(r: &SweepResults, out: &Path) -> anyhow::Result<()> {
+    use crate::plot::{grouped_bars, Bars};
+    let cats: Vec<String> = r.variants.iter().map(|v| v.variant.clone()).collect();
+    let spread = r.variants.iter().any(|v| v.seeds.len() > 1);
+    grouped_bars(
+        &out.join("sweep-returns.png"),
+        &format!("Sweep {}: mean return on the 8 test targets", r.sweep),
+        "return (100 steps)",
+        &cats,
+        &[
+            Bars {
+                label: "SF-DQN + GPI (zero-shot)",
+                values: r.variants.iter().map(|v| v.gpi_mean).collect(),
+                errors: spread.then(|| r.variants.iter().map(|v| v.gpi_std).collect()),
+            },
+            Bars {
+                label: "best single source",
+                values: r.variants.iter().map(|v| v.best_source_mean).collect(),
+                errors: None,
+            },
+            Bars {
+                label: "random",
+                values: r.variants.iter().map(|v| v.random_mean).collect(),
+                errors: None,
+            },
+        ],
+    )
+}
