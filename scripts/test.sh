@@ -21,6 +21,13 @@ if ! command -v qemu-system-arm >/dev/null || ! command -v arm-none-eabi-gcc >/d
 fi
 qemu-system-arm --version | head -1
 arm-none-eabi-gcc --version | head -1
+# The sweep's Slurm backend is tested against a real one-node Slurm (scripts/slurm-test.sh).
+if ! command -v slurmctld >/dev/null || ! command -v slurmd >/dev/null || ! command -v sbatch >/dev/null \
+    || ! command -v munged >/dev/null; then
+    SUDO=$([ "$(id -u)" -eq 0 ] && echo "" || echo sudo)
+    $SUDO apt-get update
+    $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y slurmctld slurmd slurm-client munge
+fi
 
 step "format"
 cargo fmt --all --check
@@ -77,6 +84,12 @@ step "no-panic proof: a probe calling sf-infer's whole public API must link with
 
 step "fuzz smoke run: 60 s per target (the recorded 10-minute runs are in bench/results/fuzz.md)"
 ./scripts/fuzz.sh 60
+
+step "sweep on a real Slurm: one node on localhost, 2 configs x 2 seeds of the smoke sweep"
+# The daemons run as root (through sudo for another user); the jobs run the sf-train that the
+# tests above built.
+SUDO=$([ "$(id -u)" -eq 0 ] && echo "" || echo sudo)
+$SUDO env SF_TRAIN="$PWD/target/debug/sf-train" ./scripts/slurm-test.sh
 
 echo
 # One closing line for the whole suite, summed over every cargo test binary.

@@ -22,11 +22,12 @@ fn section<'a>(all: &'a [Section], prefix: &str) -> &'a Section {
 
 /// The sections whose first command a test below runs; every section with an `sh` block must
 /// be one of them.
-const RUN: [&str; 6] = [
+const RUN: [&str; 7] = [
     "Quick start",
     "Tabular successor features",
     "The reacher",
     "SF-DQN on the reacher",
+    "Sweeps",
     "Export: post-training quantization",
     "Firmware and hardware in the loop",
 ];
@@ -192,6 +193,15 @@ fn the_sf_dqn_sections_first_command_runs_as_written() {
     let (out, dir) = run_first_command("SF-DQN on the reacher");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert_eq!(stdout.lines().count(), 9, "a header and the 8 test tasks:\n{stdout}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_sweep_sections_first_command_runs_as_written() {
+    let (out, dir) = run_first_command("Sweeps");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("4 trained, 0 resumed, 0 skipped (finished before), 0 failed"), "{stdout}");
+    assert!(dir.join("runs/sweep-smoke/results/sweep-results.json").exists(), "{stdout}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -297,16 +297,19 @@ fn run_local(
         for _ in 0..workers {
             let (tx, queue) = (tx.clone(), Arc::clone(&queue));
             let log_of = &log_of;
-            scope.spawn(move || loop {
-                let Some(i) = queue.lock().ok().and_then(|mut q| q.pop_front()) else { break };
-                let j = &sweep.jobs[i];
-                let resume = matches!(states[i], JobState::Interrupted { .. });
-                let started = Instant::now();
-                let _ = tx.send(Event::Started(i));
-                let r = run_child(exe, j, resume, &log_of(j), |step, total, msg| {
-                    let _ = tx.send(Event::Progress(i, step, total, msg));
-                });
-                let _ = tx.send(Event::Done(i, r, started.elapsed().as_secs_f64()));
+            // The lock is released as soon as the next index is taken.
+            let next = move || queue.lock().ok().and_then(|mut q| q.pop_front());
+            scope.spawn(move || {
+                while let Some(i) = next() {
+                    let j = &sweep.jobs[i];
+                    let resume = matches!(states[i], JobState::Interrupted { .. });
+                    let started = Instant::now();
+                    let _ = tx.send(Event::Started(i));
+                    let r = run_child(exe, j, resume, &log_of(j), |step, total, msg| {
+                        let _ = tx.send(Event::Progress(i, step, total, msg));
+                    });
+                    let _ = tx.send(Event::Done(i, r, started.elapsed().as_secs_f64()));
+                }
             });
         }
         drop(tx);
