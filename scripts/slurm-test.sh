@@ -107,6 +107,7 @@ check() { grep -q -- "$1" "$2" || { echo "slurm-test: no '$1' in $2:" >&2; cat "
 # 1. The dry run prints the script and writes nothing.
 sweep=$tmp/shared/sweep
 "$SF_TRAIN" sweep --spec sweeps/smoke.toml --backend slurm --out "$sweep" --dry-run >"$tmp/dry.txt"
+[ "$(head -1 "$tmp/dry.txt")" = '#!/bin/bash' ] || { echo "slurm-test: --dry-run printed more than the script" >&2; exit 1; }
 check '#SBATCH --array=0-3' "$tmp/dry.txt"
 check '#SBATCH --mem=1G' "$tmp/dry.txt"
 [ ! -e "$sweep" ] || { echo "slurm-test: --dry-run wrote $sweep" >&2; exit 1; }

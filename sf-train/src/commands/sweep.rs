@@ -68,7 +68,7 @@ pub fn sweep(a: &SweepCli) -> anyhow::Result<ExitCode> {
     let sweep = Sweep::load(&spec, a.out.as_deref(), super::resolve_input)?;
     let states: Vec<JobState> = sweep.jobs.iter().map(Job::state).collect::<anyhow::Result<_>>()?;
     let count = |f: fn(&JobState) -> bool| states.iter().filter(|s| f(s)).count();
-    println!(
+    let plan = format!(
         "sweep {}: {} jobs ({} × {}) in {}: {} new, {} interrupted (resumed), {} finished (skipped)",
         sweep.name,
         sweep.jobs.len(),
@@ -79,6 +79,12 @@ pub fn sweep(a: &SweepCli) -> anyhow::Result<ExitCode> {
         count(|s| matches!(s, JobState::Interrupted { .. })),
         count(|s| matches!(s, JobState::Finished { .. })),
     );
+    // A dry run's script goes to stdout alone, so that `> sweep.sbatch` keeps it runnable.
+    if a.dry_run && a.backend == Backend::Slurm {
+        eprintln!("{plan}");
+    } else {
+        println!("{plan}");
+    }
     let pending: Vec<&Job> = sweep
         .jobs
         .iter()
