@@ -339,7 +339,9 @@ mod tests {
              [slurm]\ncpus_per_task = 1\ntime = \"00:05:00\"\nmem = \"1G\"\npartition = \"debug\"\naccount = \"proj\"\n",
             d.display()
         );
-        Sweep::from_toml(Path::new("s.toml"), &spec, None, |p, _| Ok(p.to_path_buf())).unwrap()
+        let s = Sweep::from_toml(Path::new("s.toml"), &spec, None, |p, _| Ok(p.to_path_buf())).unwrap();
+        std::fs::remove_dir_all(&d).unwrap();
+        s
     }
 
     #[test]

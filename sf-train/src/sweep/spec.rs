@@ -500,7 +500,10 @@ mod tests {
         static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
         let d = dir(&format!("load{}", NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)));
         let text = spec.replace("DIR", &d.display().to_string());
-        Sweep::from_toml(Path::new("sweeps/t.toml"), &text, None, |p, _| Ok(p.to_path_buf()))
+        let s = Sweep::from_toml(Path::new("sweeps/t.toml"), &text, None, |p, _| Ok(p.to_path_buf()));
+        // The sweep holds what it read; nothing was written under `out`.
+        std::fs::remove_dir_all(&d).unwrap();
+        s
     }
 
     fn err(spec: &str) -> String {
@@ -610,6 +613,6 @@ mod tests {
         let s2 = Sweep::from_toml(p, &spec("2e-3"), None, |p, _| Ok(p.to_path_buf())).unwrap();
         let e = s2.materialize().unwrap_err().to_string();
         assert!(e.contains("exists with another config"), "{e}");
-        std::fs::remove_dir_all(d.join("mat")).unwrap();
+        std::fs::remove_dir_all(&d).unwrap();
     }
 }
