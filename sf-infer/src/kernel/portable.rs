@@ -55,12 +55,7 @@ pub(super) fn dot3_i8(w: &[u8], cols: usize, xt: &[i16]) -> [i32; ROWS] {
     // non-zero: a panic path the link-time proof (`scripts/no-panic.sh`) cannot discharge.
     let ((g0, t0), (g1, t1), (g2, t2), (gx, tx)) =
         (r0.as_chunks::<4>(), r1.as_chunks::<4>(), r2.as_chunks::<4>(), x.as_chunks::<4>());
-    // An index loop to the shortest length: no `Zip` at all, and no bounds check left in it.
-    let n = gx.len().min(g0.len()).min(g1.len()).min(g2.len());
-    for i in 0..n {
-        let (Some(w0), Some(w1), Some(w2), Some(x)) = (g0.get(i), g1.get(i), g2.get(i), gx.get(i)) else {
-            break;
-        };
+    for (((w0, w1), w2), x) in g0.iter().zip(g1).zip(g2).zip(gx) {
         a0 = a0.wrapping_add(group_i8(w0, x));
         a1 = a1.wrapping_add(group_i8(w1, x));
         a2 = a2.wrapping_add(group_i8(w2, x));
