@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Host instructions per decision, this checkout against a baseline revision, counted by
-# callgrind (deterministic, unlike wall time on a shared VM): folded and unfolded decisions and
+# callgrind (repeatable to about 0.3 %, unlike wall time on a shared VM): folded and unfolded decisions and
 # task folds of models/reacher.sfb through the portable kernels.
 # Usage: bench/host_instructions.sh [BASE_REV]   (default: HEAD~1). Needs valgrind.
 set -euo pipefail
