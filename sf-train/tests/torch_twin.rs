@@ -1,8 +1,9 @@
 //! The PyTorch twin of the SF-DQN update (`bench/torch_sfdqn.py`, timed by
 //! `bench/train_speed.sh`) computes the same loss, gradient and Adam step as sf-train's fast
 //! update on the same weights, Adam state and minibatch, to 1e-5: an implementation written
-//! independently of both of ours. It needs python3 with torch; without them it says so and
-//! passes (CI does not install the ~5 GB wheel; the bench does).
+//! independently of both of ours. It needs python3 with torch, which `scripts/test.sh` installs
+//! (PyPI's Linux wheel, about 5 GB with its CUDA packages); without it the test fails, naming the
+//! install command.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::Path;
@@ -14,10 +15,11 @@ fn torch_available() -> bool {
 
 #[test]
 fn the_torch_twin_computes_the_same_loss_gradient_and_adam_step() {
-    if !torch_available() {
-        eprintln!("skipped: python3 with torch is not installed (bench/train_speed.sh installs it)");
-        return;
-    }
+    assert!(
+        torch_available(),
+        "python3 with torch is not installed: `python3 -m pip install torch` (scripts/test.sh and \
+         bench/train_speed.sh run it)"
+    );
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let dir = std::env::temp_dir().join(format!("sf-torch-twin-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
