@@ -59,6 +59,7 @@ fn keep<T>(v: T) {
 pub extern "C" fn _start() -> ! {
     loop {
         probe_blob(bytes());
+        probe_partition();
         probe_wire();
         probe_fixed();
         probe_task();
@@ -74,6 +75,32 @@ fn canary() {
     let none: Option<u8> = black_box(None);
     #[allow(clippy::unwrap_used)]
     keep(none.unwrap());
+}
+
+/// The model partition: header parsing and emitting, slot validation and the choice of slot,
+/// on opaque slots and opaque buffer sizes.
+#[inline(never)]
+fn probe_partition() {
+    use sf_infer::partition::{check_fits, request_frame_len, select, validate, Buffers, SlotHeader};
+    let buffers = Buffers {
+        scratch_width: black_box(64),
+        fold_values: black_box(2304),
+        fold_rows: black_box(36),
+        frame: black_box(MAX_FRAME),
+    };
+    let header = SlotHeader::parse(bytes());
+    keep(header);
+    if let Ok(h) = header {
+        keep(h.emit());
+    }
+    keep(SlotHeader::for_blob(bytes(), black_box(1)).emit());
+    keep(request_frame_len(black_box(64), black_box(32)));
+    let sel = select(bytes(), bytes(), &buffers);
+    keep((sel.boot_error().code(), sel.a, sel.b));
+    if let Some((id, slot)) = sel.chosen {
+        keep((id, slot.header.seq, slot.blob.len(), check_fits(&slot.model, &buffers)));
+    }
+    keep(validate(bytes(), &buffers).map(|v| (v.header.len, v.model.policies())));
 }
 
 /// Parsing, every accessor, and every inference call, for every kind of model.

@@ -149,10 +149,15 @@ pub enum Error {
     /// A model with int16 head weights reached a build without them: the Cortex-M0 builds
     /// keep int8 heads only, for flash (the reacher's int16-head blob alone is 65 KB).
     WideHeadsUnsupported,
+
+    // ---- The model partition (see [`crate::partition`]; added after the codes 1–35) --------
+    /// No slot of the model partition holds a model: the slots are empty (erased), or none
+    /// passed validation. A firmware without a model answers every request but `Ping` with it.
+    NoModel,
 }
 
 /// The stable wire code of every variant, in [`Error::code`] order (index = code − 1).
-const CODE_NAMES: [&str; 35] = [
+const CODE_NAMES: [&str; 36] = [
     "Truncated",
     "TrailingBytes",
     "BadMagic",
@@ -188,6 +193,7 @@ const CODE_NAMES: [&str; 35] = [
     "Encode",
     "WideHeadTooWide",
     "WideHeadsUnsupported",
+    "NoModel",
 ];
 
 impl Error {
@@ -230,6 +236,7 @@ impl Error {
             Error::Encode => 33,
             Error::WideHeadTooWide => 34,
             Error::WideHeadsUnsupported => 35,
+            Error::NoModel => 36,
         }
     }
 
@@ -286,6 +293,7 @@ impl fmt::Display for Error {
             Error::FrameMalformed => f.write_str("frame holds no known message"),
             Error::NonFinite => f.write_str("value is NaN or infinite"),
             Error::Encode => f.write_str("could not encode the metadata"),
+            Error::NoModel => f.write_str("no valid model in either slot of the model partition"),
         }
     }
 }

@@ -44,6 +44,8 @@
 //! - [`capacity`]: the largest dims this build accepts.
 //! - [`fold`]: a task folded into the heads once, so decisions skip ψ.
 //! - [`wire`]: the serial protocol (postcard + CRC-32 + COBS) shared with the host.
+//! - [`partition`]: the two flash slots a firmware without an embedded model reads its blob
+//!   from, and the choice between them at boot.
 //! - [`quantize`], [`writer`] (feature `std`): host-side float → fixed conversion and blob
 //!   writing, sharing the types above so the format cannot drift.
 //!
@@ -90,6 +92,7 @@ mod kernel;
 mod meta;
 pub mod mlp;
 pub mod model;
+pub mod partition;
 pub mod peer_access;
 pub mod scratch;
 pub mod tabular;

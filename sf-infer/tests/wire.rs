@@ -172,6 +172,9 @@ fn error_codes_are_distinct_and_named_after_their_variant() {
         Error::FrameMalformed,
         Error::NonFinite,
         Error::Encode,
+        Error::WideHeadTooWide,
+        Error::WideHeadsUnsupported,
+        Error::NoModel,
     ];
     let mut codes: Vec<u8> = all.iter().map(Error::code).collect();
     for e in &all {
@@ -182,6 +185,9 @@ fn error_codes_are_distinct_and_named_after_their_variant() {
     codes.sort();
     codes.dedup();
     assert_eq!(codes.len(), all.len());
+    // Codes are 1..=N with no gap: a new variant takes the next number.
+    assert_eq!(codes, (1..=all.len() as u8).collect::<Vec<_>>());
+    assert_eq!(Error::NoModel.code(), 36);
     assert_eq!(Error::code_name(0), "unknown");
     assert_eq!(Error::code_name(200), "unknown");
 }

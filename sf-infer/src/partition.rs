@@ -1,0 +1,221 @@
+//! The model partition: two flash slots, A and B, each holding one blob behind a small header,
+//! so that the firmware is flashed once without a model and a model is written (or replaced)
+//! on its own. The byte layout and the invariants a power-safe update relies on are in
+//! `docs/PARTITION.md`; this module is their reference implementation, target-independent so
+//! the host tests it and the host writes the same bytes ([`SlotHeader::emit`]).
+//!
+//! ```text
+//! slot = header (32 B) ‖ blob (len B) ‖ unused (erased) bytes up to the slot's size
+//! ```
+//!
+//! At boot the firmware calls [`select`] on both slots: each is checked ([`validate`]: header,
+//! its CRC, the blob's CRC, [`Model::from_bytes`], and the model's needs against the
+//! firmware's buffers, [`Buffers`]) and the valid slot with the highest sequence number is
+//! served.
+
+use crate::blob::CRC32;
+use crate::wire::MAX_FRAME;
+use crate::{Error, Model, Result};
+
+/// The slot header's magic, the bytes `53 46 53 31` (`"SFS1"`).
+pub const SLOT_MAGIC: [u8; 4] = *b"SFS1";
+/// The slot header's format version.
+pub const SLOT_VERSION: u16 = 1;
+/// Bytes of the header; the blob starts at this offset in the slot.
+pub const SLOT_HEADER_LEN: usize = 32;
+
+/// One of the two slots.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SlotId {
+    /// Slot A, the lower address.
+    A,
+    /// Slot B, the higher address.
+    B,
+}
+
+/// A slot header's meaningful fields; [`SlotHeader::parse`] and [`SlotHeader::emit`] are the
+/// only ways between them and bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SlotHeader {
+    /// The update's sequence number: of two valid slots the higher one is served.
+    pub seq: u32,
+    /// Bytes of the blob after the header.
+    pub len: u32,
+    /// CRC-32/ISO-HDLC of those `len` bytes.
+    pub blob_crc: u32,
+}
+
+fn u16_at(b: &[u8], o: usize) -> u16 {
+    match b.get(o..o.saturating_add(2)) {
+        Some(&[x, y]) => u16::from_le_bytes([x, y]),
+        _ => 0,
+    }
+}
+
+fn u32_at(b: &[u8], o: usize) -> u32 {
+    match b.get(o..o.saturating_add(4)) {
+        Some(&[a, b, c, d]) => u32::from_le_bytes([a, b, c, d]),
+        _ => 0,
+    }
+}
+
+impl SlotHeader {
+    /// The header of `slot` (the slot's bytes from its first), checked in this order: a slot
+    /// shorter than the header, or without the magic (an erased slot reads `FF…`), holds no
+    /// model — [`Error::NoModel`]; the version — [`Error::UnsupportedVersion`]; the reserved
+    /// bytes — [`Error::ReservedNotZero`]; the header's CRC — [`Error::CrcMismatch`]; the
+    /// blob's length against the slot — [`Error::Truncated`].
+    pub fn parse(slot: &[u8]) -> Result<SlotHeader> {
+        let Some(h) = slot.get(..SLOT_HEADER_LEN) else { return Err(Error::NoModel) };
+        if h.get(..4) != Some(&SLOT_MAGIC[..]) {
+            return Err(Error::NoModel);
+        }
+        let version = u16_at(h, 4);
+        if version != SLOT_VERSION {
+            return Err(Error::UnsupportedVersion(version));
+        }
+        let mut reserved = h.get(6..8).into_iter().chain(h.get(20..28)).flatten();
+        if reserved.any(|&b| b != 0) {
+            return Err(Error::ReservedNotZero);
+        }
+        if CRC32.checksum(h.get(..28).unwrap_or_default()) != u32_at(h, 28) {
+            return Err(Error::CrcMismatch);
+        }
+        let header = SlotHeader { seq: u32_at(h, 8), len: u32_at(h, 12), blob_crc: u32_at(h, 16) };
+        let room = slot.len().saturating_sub(SLOT_HEADER_LEN);
+        if usize::try_from(header.len).map_or(true, |n| n > room) {
+            return Err(Error::Truncated);
+        }
+        Ok(header)
+    }
+
+    /// The 32 header bytes for these fields, CRC included.
+    pub fn emit(&self) -> [u8; SLOT_HEADER_LEN] {
+        let mut h = [0u8; SLOT_HEADER_LEN];
+        let fields = [
+            (0, SLOT_MAGIC),
+            (4, u32::from(SLOT_VERSION).to_le_bytes()),
+            (8, self.seq.to_le_bytes()),
+            (12, self.len.to_le_bytes()),
+            (16, self.blob_crc.to_le_bytes()),
+        ];
+        for (at, bytes) in fields {
+            for (dst, src) in h.iter_mut().skip(at).zip(bytes) {
+                *dst = src;
+            }
+        }
+        let crc = CRC32.checksum(h.get(..28).unwrap_or_default()).to_le_bytes();
+        for (dst, src) in h.iter_mut().skip(28).zip(crc) {
+            *dst = src;
+        }
+        h
+    }
+
+    /// The header for `blob` with sequence number `seq`.
+    pub fn for_blob(blob: &[u8], seq: u32) -> SlotHeader {
+        SlotHeader { seq, len: u32::try_from(blob.len()).unwrap_or(u32::MAX), blob_crc: CRC32.checksum(blob) }
+    }
+}
+
+/// The firmware's compile-time working memory, which a model must fit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Buffers {
+    /// `W` of its [`crate::Scratch<W>`].
+    pub scratch_width: usize,
+    /// `V` of its [`crate::FoldedTask<V, R>`]: folded int16 weights.
+    pub fold_values: usize,
+    /// `R` of its [`crate::FoldedTask<V, R>`]: folded rows.
+    pub fold_rows: usize,
+    /// Bytes of its frame buffer (at most [`MAX_FRAME`] is ever useful).
+    pub frame: usize,
+}
+
+/// The longest frame a request for a model with `inputs` observation values and `features`
+/// task values can take: `Observe` or `SetTask` (varint tag and seq, varint length, zig-zag
+/// varint i16 of at most 3 bytes each, CRC-32, one COBS byte per 254, the delimiter).
+pub const fn request_frame_len(inputs: usize, features: usize) -> usize {
+    let n = if inputs > features { inputs } else { features };
+    let body = 1 + 5 + 1 + 3 * n + 4;
+    body + body / 254 + 1 + 1
+}
+
+/// Checks that `model` fits `buffers`, naming the first capacity it exceeds:
+/// [`Error::ScratchTooSmall`], [`Error::FoldBufferTooSmall`] (values or rows), or
+/// [`Error::FrameOverflow`] when its requests would not fit the frame buffer.
+pub fn check_fits(model: &Model<'_>, buffers: &Buffers) -> Result<()> {
+    if model.scratch_width() > buffers.scratch_width {
+        return Err(Error::ScratchTooSmall);
+    }
+    let (v, r) = model.folded_len();
+    if v > buffers.fold_values || r > buffers.fold_rows {
+        return Err(Error::FoldBufferTooSmall);
+    }
+    let inputs = match model {
+        Model::Mlp(m) => m.inputs(),
+        Model::Tabular(_) => 1,
+    };
+    if request_frame_len(inputs, model.features()) > buffers.frame.min(MAX_FRAME) {
+        return Err(Error::FrameOverflow);
+    }
+    Ok(())
+}
+
+/// A slot that passed [`validate`].
+#[derive(Debug, Clone, Copy)]
+pub struct ValidSlot<'a> {
+    /// Its header.
+    pub header: SlotHeader,
+    /// The blob, `header.len` bytes.
+    pub blob: &'a [u8],
+    /// The validated model, borrowing `blob`.
+    pub model: Model<'a>,
+}
+
+/// Checks one slot completely: [`SlotHeader::parse`], the blob's CRC against the header
+/// ([`Error::CrcMismatch`]), [`Model::from_bytes`], and [`check_fits`].
+pub fn validate<'a>(slot: &'a [u8], buffers: &Buffers) -> Result<ValidSlot<'a>> {
+    let header = SlotHeader::parse(slot)?;
+    let end = SLOT_HEADER_LEN.saturating_add(usize::try_from(header.len).unwrap_or(usize::MAX));
+    let blob = slot.get(SLOT_HEADER_LEN..end).ok_or(Error::Truncated)?;
+    if CRC32.checksum(blob) != header.blob_crc {
+        return Err(Error::CrcMismatch);
+    }
+    let model = Model::from_bytes(blob)?;
+    check_fits(&model, buffers)?;
+    Ok(ValidSlot { header, blob, model })
+}
+
+/// What [`select`] found in the two slots.
+#[derive(Debug, Clone, Copy)]
+pub struct Selection<'a> {
+    /// The slot to serve, if any is valid: the higher sequence number, A on a tie.
+    pub chosen: Option<(SlotId, ValidSlot<'a>)>,
+    /// Why slot A was not valid ([`Error::NoModel`] for an empty slot), or `None` if it is.
+    pub a: Option<Error>,
+    /// Why slot B was not valid, or `None` if it is.
+    pub b: Option<Error>,
+}
+
+impl Selection<'_> {
+    /// The error to report when no slot is valid: slot A's if it holds a header (but fails a
+    /// later check), else slot B's, which is [`Error::NoModel`] if B is empty too.
+    pub fn boot_error(&self) -> Error {
+        match (self.a, self.b) {
+            (Some(e), _) if e != Error::NoModel => e,
+            (_, Some(e)) => e,
+            _ => Error::NoModel,
+        }
+    }
+}
+
+/// Validates both slots and picks the one to serve.
+pub fn select<'a>(a: &'a [u8], b: &'a [u8], buffers: &Buffers) -> Selection<'a> {
+    let (va, vb) = (validate(a, buffers), validate(b, buffers));
+    let chosen = match (va, vb) {
+        (Ok(x), Ok(y)) if y.header.seq > x.header.seq => Some((SlotId::B, y)),
+        (Ok(x), _) => Some((SlotId::A, x)),
+        (Err(_), Ok(y)) => Some((SlotId::B, y)),
+        (Err(_), Err(_)) => None,
+    };
+    Selection { chosen, a: va.err(), b: vb.err() }
+}
