@@ -1,10 +1,16 @@
 //! Picks the board from the one enabled `board-*` cargo feature and puts its `memory.x` where
 //! cortex-m-rt's `link.x` looks for it. It also refuses a target the board's core can't run.
 //!
-//! It copies the blob to embed (`SF_BLOB`, default `../models/reacher.sfb`) into `OUT_DIR`
-//! and writes `model_dims.rs`: the folded-task and scratch sizes that blob needs, computed by
-//! `sf-infer` itself, so the firmware's RAM is fixed at build time. A blob that does not
-//! validate still builds (with minimal buffers): the firmware reports it at boot.
+//! By default the firmware holds no model: it reads one from the model partition at boot
+//! (`docs/PARTITION.md`), and `model_dims.rs` gets the board's buffer sizes
+//! (`PARTITION_BUFFERS`, in `boards/buffers.rs`): the folded-task and scratch sizes of the
+//! largest model it accepts.
+//!
+//! With `SF_BLOB` set (the old way, kept as an option) it copies that blob into `OUT_DIR` to
+//! embed, and `model_dims.rs` gets the sizes that blob needs, computed by `sf-infer` itself. A
+//! blob that does not validate still builds (with minimal buffers): the firmware reports it at
+//! boot. The `f32-baseline` feature always embeds a blob (`SF_BLOB`, default
+//! `../models/reacher.sfb`), since its f32 network must be that blob's.
 //!
 //! With the `f32-baseline` feature it also reads the f32 checkpoint the blob was quantized
 //! from (`SF_F32_CKPT`, default `../models/reacher-ckpt/online.safetensors`), checks that it is
@@ -76,8 +82,15 @@ fn main() {
     if let Err(e) = fs::copy(&src, out.join("memory.x")) {
         fail(&format!("board {board}: {}: {e}", src.display()));
     }
-    let blob = embed_blob(&out);
-    if env::var_os("CARGO_FEATURE_F32_BASELINE").is_some() {
+    let baseline = env::var_os("CARGO_FEATURE_F32_BASELINE").is_some();
+    println!("cargo:rerun-if-env-changed=SF_BLOB");
+    let embedded = baseline || env::var_os("SF_BLOB").is_some();
+    let blob = if embedded { embed_blob(&out) } else { partition_dims(&out, board) };
+    if embedded {
+        println!("cargo:rustc-cfg=sf_embedded_blob");
+    }
+    println!("cargo:rustc-check-cfg=cfg(sf_embedded_blob)");
+    if baseline {
         if target != "thumbv7em-none-eabihf" {
             println!("cargo:warning=f32-baseline on {target}: the f32 arithmetic is done in software");
         }
@@ -88,11 +101,33 @@ fn main() {
     println!("cargo:rerun-if-env-changed=SF_BOARD");
 }
 
+// PARTITION_BUFFERS: the buffers of the partition build per board.
+include!("boards/buffers.rs");
+
+/// Writes `model_dims.rs` for the partition build of `board`; returns no blob.
+fn partition_dims(out: &Path, board: &str) -> Vec<u8> {
+    let Some(&(_, (v, r, w))) = PARTITION_BUFFERS.iter().find(|(b, _)| *b == board) else {
+        fail(&format!("board {board} has no partition buffers in build.rs"));
+    };
+    write_dims(out, v, r, w);
+    Vec::new()
+}
+
+fn write_dims(out: &Path, v: usize, r: usize, w: usize) {
+    let dims = format!(
+        "/// Folded int16 weights the model may need.\npub const FOLD_V: usize = {v};\n\
+         /// Folded rows the model may need.\npub const FOLD_R: usize = {r};\n\
+         /// Scratch width the model may need.\npub const SCRATCH_W: usize = {w};\n"
+    );
+    if let Err(e) = fs::write(out.join("model_dims.rs"), dims) {
+        fail(&format!("writing model_dims.rs: {e}"));
+    }
+}
+
 /// Copies the blob into `out` and writes `model_dims.rs`; returns the blob.
 fn embed_blob(out: &Path) -> Vec<u8> {
     let path =
         env::var("SF_BLOB").map(PathBuf::from).unwrap_or_else(|_| PathBuf::from("../models/reacher.sfb"));
-    println!("cargo:rerun-if-env-changed=SF_BLOB");
     println!("cargo:rerun-if-changed={}", path.display());
     let bytes = fs::read(&path).unwrap_or_else(|e| fail(&format!("SF_BLOB {}: {e}", path.display())));
     if let Err(e) = fs::write(out.join("model.sfb"), &bytes) {
@@ -111,14 +146,7 @@ fn embed_blob(out: &Path) -> Vec<u8> {
             (0, 0, 0)
         }
     };
-    let dims = format!(
-        "/// Folded int16 weights the blob needs.\npub const FOLD_V: usize = {v};\n\
-         /// Folded rows the blob needs.\npub const FOLD_R: usize = {r};\n\
-         /// Scratch width the blob needs.\npub const SCRATCH_W: usize = {w};\n"
-    );
-    if let Err(e) = fs::write(out.join("model_dims.rs"), dims) {
-        fail(&format!("writing model_dims.rs: {e}"));
-    }
+    write_dims(out, v, r, w);
     bytes
 }
 

@@ -64,7 +64,21 @@ fn main() {
     }
     let out = PathBuf::from(env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
     let memory = PathBuf::from(format!("../../firmware-example/boards/{board}/memory.x"));
-    fs::copy(&memory, out.join("memory.x")).unwrap_or_else(|e| fail(&format!("{}: {e}", memory.display())));
+    let text = fs::read_to_string(&memory).unwrap_or_else(|e| fail(&format!("{}: {e}", memory.display())));
+    // The peer embeds its blob and has no model partition: its code may use the whole flash,
+    // the slots included (the regions stay, unused, so the file's symbols still resolve).
+    let whole = match board {
+        "mps2-an386" => "4M",
+        _ => "256K",
+    };
+    let text: String = text
+        .lines()
+        .map(|l| match l.trim_start().strip_prefix("FLASH") {
+            Some(_) => format!("  FLASH   : ORIGIN = 0x00000000, LENGTH = {whole}\n"),
+            None => format!("{l}\n"),
+        })
+        .collect();
+    fs::write(out.join("memory.x"), text).unwrap_or_else(|e| fail(&format!("writing memory.x: {e}")));
     println!("cargo:rerun-if-changed={}", memory.display());
     cmsis(&out, cflags);
     data(&out);

@@ -1,18 +1,27 @@
 //! The protocol loop: frames in, GPI decisions out (spec: `docs/PROTOCOL.md`).
 //!
 //! Written against `embedded_io` only, so a real HAL UART replaces the QEMU one without
-//! touching this file. All working memory is here, sized at build time from the embedded blob
-//! (`build.rs` writes the constants), and lives on the stack of [`serve`], which never returns.
+//! touching this file. All working memory is here, sized at build time for the largest model the
+//! board accepts (`build.rs` writes the constants, [`BUFFERS`]), and lives on the stack of
+//! [`serve`], which never returns.
 
 use embedded_io::{Read, Write};
+use sf_infer::partition::Buffers;
 use sf_infer::wire::{decode, encode, DeviceMsg, FrameReader, HostMsg, Push, MAX_FRAME, SEQ_UNKNOWN};
 use sf_infer::{Error, FoldedTask, Input, Model, Scratch};
 
 #[cfg(feature = "f32-baseline")]
 use crate::baseline;
 
-// FOLD_V, FOLD_R, SCRATCH_W: the buffers the embedded blob needs (build.rs, from the blob).
+// FOLD_V, FOLD_R, SCRATCH_W: the buffers of this build (build.rs).
 include!(concat!(env!("OUT_DIR"), "/model_dims.rs"));
+
+/// The buffers below, which a model must fit to be served.
+pub const BUFFERS: Buffers =
+    Buffers { scratch_width: SCRATCH_W, fold_values: FOLD_V, fold_rows: FOLD_R, frame: MAX_FRAME };
+
+/// The model to serve and its blob, or why there is none.
+pub type Found = Result<(Model<'static>, &'static [u8]), Error>;
 
 /// Counters reported by `GetStats`.
 #[derive(Default)]
@@ -40,15 +49,17 @@ fn send<U: Write>(uart: &mut U, msg: &DeviceMsg) {
     }
 }
 
-/// Serves the protocol forever on `uart` for the model in `blob`.
+/// Serves the protocol forever on `uart` for the model `found` (validated, and checked to fit
+/// [`BUFFERS`]).
 ///
-/// A blob that fails validation is reported at boot as `Error { seq: 0, code }`, and every
-/// later request is answered with the same error: the device never runs a corrupt model.
-pub fn serve<U: Read + Write, P: Platform>(blob: &'static [u8], uart: &mut U, platform: &mut P) -> ! {
+/// Without a model, the reason is reported at boot as `Error { seq: 0, code }`; then `Ping`
+/// is answered with `Pong` and every other request with `NoModel`: the device never runs a
+/// corrupt model.
+pub fn serve<U: Read + Write, P: Platform>(found: Found, uart: &mut U, platform: &mut P) -> ! {
     let mut reader = FrameReader::<MAX_FRAME>::new();
     let mut counters = Counters::default();
-    let model = match Model::from_bytes(blob) {
-        Ok(m) => {
+    let model = match found {
+        Ok((m, blob)) => {
             send(uart, &ready(&m, blob));
             Some(m)
         }
@@ -73,7 +84,8 @@ pub fn serve<U: Read + Write, P: Platform>(blob: &'static [u8], uart: &mut U, pl
             Push::Frame(frame) => match decode::<HostMsg>(frame) {
                 Err(e) => Err((SEQ_UNKNOWN, e)),
                 Ok(msg) => match &model {
-                    None => Err((seq_of(&msg), blob_error(blob))),
+                    None if matches!(msg, HostMsg::Ping) => Ok(DeviceMsg::Pong),
+                    None => Err((seq_of(&msg), Error::NoModel)),
                     Some(m) => {
                         handle(m, msg, &mut folded, &mut scratch, &mut folded_mode, &mut counters, platform)
                     }
@@ -111,10 +123,6 @@ fn ready(m: &Model<'_>, blob: &[u8]) -> DeviceMsg {
         inputs: inputs as u8,
         blob_crc: crc,
     }
-}
-
-fn blob_error(blob: &'static [u8]) -> Error {
-    Model::from_bytes(blob).err().unwrap_or(Error::MalformedMetadata)
 }
 
 fn seq_of(msg: &HostMsg) -> u32 {

@@ -64,6 +64,9 @@ enum Command {
     Sweep(commands::sweep::SweepCli),
     /// Hardware-in-the-loop: the reacher on the host drives the firmware in QEMU over its UART.
     Hil(commands::hil::HilCli),
+    /// A model as a flash image of a partition slot (Intel HEX, raw binary or UF2), optionally
+    /// with the firmware.
+    Image(commands::image::ImageCli),
     /// Show what blobs hold and cost; exits non-zero if any is invalid.
     Inspect {
         /// Blob files.
@@ -117,6 +120,7 @@ fn main() -> ExitCode {
         }
         Command::Inspect { files, json } => commands::export::inspect(&files, json),
         Command::Hil(a) => commands::hil::hil(&a),
+        Command::Image(a) => commands::image::image(&a),
         Command::Sweep(a) => commands::sweep::sweep(&a),
     };
     match result {

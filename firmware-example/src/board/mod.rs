@@ -1,4 +1,5 @@
-//! Board support: one blocking UART, a tick counter and stack-usage measurement per board.
+//! Board support: one blocking UART, a tick counter, stack-usage measurement and the model
+//! partition's slots per board.
 //!
 //! Exactly one `board-*` cargo feature selects the board (build.rs checks that and picks its
 //! `memory.x`). Everything the application needs goes through [`Board`]:
@@ -15,6 +16,7 @@
 use core::fmt;
 use core::ptr;
 
+pub mod slots;
 mod stack;
 mod ticks;
 

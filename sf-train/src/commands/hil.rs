@@ -14,11 +14,16 @@ pub struct HilCli {
     /// The emulated board.
     #[arg(long, value_enum, default_value = "mps2-an386")]
     pub board: Board,
-    /// The blob to embed (and to check against on the host); a relative path not in the current
-    /// directory is looked up in the workspace.
+    /// The blob to run (and to check against on the host): its slot image is put in the model
+    /// partition before boot, as a flasher would (QEMU's loader). A relative path not in the
+    /// current directory is looked up in the workspace.
     #[arg(long, default_value = "models/reacher.sfb")]
     pub blob: PathBuf,
-    /// A firmware ELF built with that blob; by default it is built now.
+    /// The slot to put it in.
+    #[arg(long, value_enum, default_value = "a")]
+    pub slot: sf_train::hil::image::Slot,
+    /// A firmware ELF without a model (the default build of firmware-example); by default it
+    /// is built now.
     #[arg(long)]
     pub elf: Option<PathBuf>,
     /// Golden vectors to replay on the device (folded and unfolded).
@@ -66,13 +71,9 @@ pub fn hil(a: &HilCli) -> anyhow::Result<ExitCode> {
         Some(e) => e.clone(),
         None => {
             if !a.json {
-                eprintln!(
-                    "building firmware-example for {} with {} ...",
-                    a.board.name(),
-                    blob_path.display()
-                );
+                eprintln!("building firmware-example for {} (no model inside) ...", a.board.name());
             }
-            build_firmware(a.board, &blob_path, &[], None)?
+            build_firmware(a.board, None, &[], None)?
         }
     };
     let golden: Option<Golden> = match &a.golden {
@@ -89,6 +90,7 @@ pub fn hil(a: &HilCli) -> anyhow::Result<ExitCode> {
         board: a.board,
         elf,
         blob,
+        slot: Some((a.slot, 1)),
         reacher: cfg,
         tasks,
         episodes: a.episodes,

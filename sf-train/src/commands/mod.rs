@@ -3,6 +3,7 @@
 pub mod deep;
 pub mod export;
 pub mod hil;
+pub mod image;
 pub mod progress;
 pub mod reacher;
 pub mod sweep;
@@ -162,11 +163,13 @@ pub fn demo(
     ));
 
     println!("[3/4] hardware in the loop on {} (QEMU)", board.name());
-    let elf = build_firmware(board, &blob_path, &[], None)?;
+    // The model-less firmware, with the exported blob put in slot A as a flasher would.
+    let elf = build_firmware(board, None, &[], None)?;
     let h = run(&HilOptions {
         board,
         elf,
         blob: e.quantized.blob.clone(),
+        slot: Some((sf_train::hil::image::Slot::A, 1)),
         reacher: e.meta.config.reacher.clone(),
         tasks: test_tasks(),
         episodes,

@@ -43,6 +43,16 @@ impl Board {
 
     /// The QEMU command line (after `qemu-system-arm`) that runs `elf` with the UART on stdio.
     pub fn qemu_args(self, elf: &Path) -> Vec<String> {
+        self.qemu_args_loading(elf, &[])
+    }
+
+    /// [`Board::qemu_args`], and each `(file, address)` of `raw` written to memory before the
+    /// core starts by QEMU's generic loader, as raw bytes (`-device loader,…,force-raw=on`):
+    /// how a flasher puts a slot image in place beside a firmware that holds no model.
+    pub fn qemu_args_loading(self, elf: &Path, raw: &[(PathBuf, u64)]) -> Vec<String> {
+        let loads = raw.iter().flat_map(|(file, addr)| {
+            ["-device".to_string(), format!("loader,file={},addr={addr:#x},force-raw=on", file.display())]
+        });
         [
             "-machine",
             self.name(),
@@ -61,6 +71,7 @@ impl Board {
         .iter()
         .map(|s| s.to_string())
         .chain([elf.display().to_string()])
+        .chain(loads)
         .collect()
     }
 }

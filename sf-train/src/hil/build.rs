@@ -6,27 +6,35 @@ use anyhow::Context;
 
 use super::board::{repo_root, Board};
 
-/// Builds `firmware-example` for `board` with `blob` embedded into `target_dir` (default: the
-/// firmware's own `target/`); returns the ELF path.
+/// Builds `firmware-example` for `board` into `target_dir` (default: the firmware's own
+/// `target/`); returns the ELF path. Without `embed` the firmware holds no model and reads one
+/// from the model partition at boot (the default build); with it, that blob is embedded
+/// (`SF_BLOB`).
 ///
 /// The firmware's own `.cargo/config.toml` applies because cargo runs inside its directory.
 pub fn build_firmware(
     board: Board,
-    blob: &Path,
+    embed: Option<&Path>,
     features: &[&str],
     target_dir: Option<&Path>,
 ) -> anyhow::Result<PathBuf> {
     let dir = repo_root().join("firmware-example");
-    let blob = std::fs::canonicalize(blob).with_context(|| format!("blob {}", blob.display()))?;
+    let embed = embed
+        .map(|b| std::fs::canonicalize(b).with_context(|| format!("blob {}", b.display())))
+        .transpose()?;
     let mut feats = vec![format!("board-{}", board.name())];
     feats.extend(features.iter().map(|f| f.to_string()));
     let target = match target_dir {
         Some(t) => t.to_path_buf(),
         None => dir.join("target"),
     };
-    let status = std::process::Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+    let mut cmd = std::process::Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+    match &embed {
+        Some(blob) => cmd.env("SF_BLOB", blob),
+        None => cmd.env_remove("SF_BLOB"),
+    };
+    let status = cmd
         .current_dir(&dir)
-        .env("SF_BLOB", &blob)
         .env("CARGO_TARGET_DIR", &target)
         .args([
             "build",

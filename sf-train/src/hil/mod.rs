@@ -6,6 +6,7 @@
 //! - [`build`]: building `firmware-example` for one;
 //! - [`link`]: the UART of a running QEMU; `session`: requests and their answers over it;
 //! - [`faults`]: what the host injects into the link;
+//! - [`image`]: the model partition's flash images (HEX, bin, UF2);
 //! - [`report`]: what a run measured; [`elf`], [`instructions`]: sizes and costs behind it;
 //! - [`run`] (here): the lockstep loop itself.
 
@@ -13,6 +14,7 @@ pub mod board;
 pub mod build;
 pub mod elf;
 pub mod faults;
+pub mod image;
 pub mod instructions;
 pub mod link;
 pub mod report;
@@ -46,10 +48,13 @@ use session::Session;
 pub struct HilOptions {
     /// The board.
     pub board: Board,
-    /// The firmware ELF (built with the same blob).
+    /// The firmware ELF: the model-less partition build, or one with `blob` embedded.
     pub elf: PathBuf,
-    /// The blob embedded in it.
+    /// The blob the device runs (and the host checks against).
     pub blob: Vec<u8>,
+    /// Put `blob` in this slot with this sequence number before boot, as a flasher would
+    /// (its slot image through QEMU's loader); `None` for an ELF with the blob embedded.
+    pub slot: Option<(image::Slot, u32)>,
     /// The reacher.
     pub reacher: ReacherConfig,
     /// Tasks (real w).
@@ -77,9 +82,16 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
         "blob is not a reacher model"
     );
     let sizes = elf::sizes(&o.elf)?;
-    let link = Link::spawn(&o.board.qemu_args(&o.elf))?;
+    let slot_file = match o.slot {
+        Some((slot, seq)) => Some(SlotFile::write(o.board, &o.blob, slot, seq)?),
+        None => None,
+    };
+    let loads: Vec<_> = slot_file.iter().map(|f| (f.path.clone(), f.addr)).collect();
+    let link = Link::spawn(&o.board.qemu_args_loading(&o.elf, &loads))?;
     let mut s = Session { link, timeout: o.timeout, timeouts: 0, errors: Vec::new() };
-    match s.expect("Ready")? {
+    let ready = s.expect("Ready");
+    drop(slot_file);
+    match ready? {
         DeviceMsg::Ready { blob_crc, .. } => {
             let crc = crate::quant::golden::blob_crc(&o.blob);
             anyhow::ensure!(blob_crc == crc, "device runs blob {blob_crc:08x}, host has {crc:08x}");
@@ -234,5 +246,31 @@ fn model_inputs(model: &Model<'_>) -> usize {
     match model {
         Model::Mlp(m) => m.inputs(),
         Model::Tabular(_) => 0,
+    }
+}
+
+/// A slot image in a temporary file for QEMU's loader, removed when dropped.
+pub struct SlotFile {
+    /// The file (raw bytes of header and blob).
+    pub path: PathBuf,
+    /// The slot's address.
+    pub addr: u64,
+}
+
+impl SlotFile {
+    /// Writes the slot image of `blob` for `board` to a fresh temporary file.
+    pub fn write(board: Board, blob: &[u8], slot: image::Slot, seq: u32) -> anyhow::Result<SlotFile> {
+        static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let seg = image::slot_segment(board, blob, slot, seq)?;
+        let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let path = std::env::temp_dir().join(format!("sf-slot-{}-{n}.bin", std::process::id()));
+        std::fs::write(&path, &seg.bytes).with_context(|| format!("writing {}", path.display()))?;
+        Ok(SlotFile { path, addr: seg.addr })
+    }
+}
+
+impl Drop for SlotFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
     }
 }
