@@ -230,7 +230,8 @@ fn the_newer_valid_slot_is_served() {
 
 /// The three image formats hold the slot (and the firmware) at the right addresses, read back
 /// by independent decoders (the `ihex` reader, the `uf2-decode` crate); a combined raw image
-/// loaded at address 0, with no ELF, boots and serves the model.
+/// loaded at address 0, with no ELF, boots and serves the model, and so does a HEX slot image
+/// beside the model-less ELF.
 #[test]
 fn images_read_back_and_a_combined_image_boots() {
     let blob = std::fs::read(repo("models/reacher.sfb")).unwrap();
@@ -289,6 +290,21 @@ fn images_read_back_and_a_combined_image_boots() {
         other => panic!("the combined image did not boot to Ready: {other:?}"),
     }
     assert_eq!(ask(&mut link, &HostMsg::Ping), Some(Incoming::Msg(DeviceMsg::Pong)));
+    drop(link);
+    // The slot alone as Intel HEX, which QEMU's loader reads as HEX (no force-raw), beside the
+    // model-less M4F firmware: the addresses are the file's own.
+    let m4 = Board::Mps2An386;
+    let hex = image::to_hex(&[image::slot_segment(m4, &blob, Slot::B, 3).unwrap()]).unwrap();
+    let file = RawFile::new("slot-b.hex", hex.as_bytes());
+    let mut args = m4.qemu_args(&firmware(m4));
+    args.extend(["-device".to_string(), format!("loader,file={}", file.0.display())]);
+    let mut link = Link::spawn(&args).unwrap();
+    match link.recv(Duration::from_secs(20)).unwrap() {
+        Some(Incoming::Msg(DeviceMsg::Ready { blob_crc, .. })) => {
+            assert_eq!(blob_crc, sf_train::quant::golden::blob_crc(&blob))
+        }
+        other => panic!("the HEX slot did not boot to Ready: {other:?}"),
+    }
 }
 
 #[test]
