@@ -42,7 +42,7 @@ for bits in (8, 16):
     print(f"| int{bits} | {n(r['blob']['bytes'])} | {100*r['action_agreement']:.2f} % / {100*r['action_agreement_unfolded']:.2f} % | "
           f"{cert} ({100*r['certified_fraction']:.2f} %) | {r['eps_calib']:.4f} | {r['action_regret_mean']:.6f} | {r['return_ratio']:.4f} |")
 print()
-print("| board | head weights | folded decision | unfolded decision | SetTask (fold) | flash bytes | RAM bytes | bit-exact |")
+print("| board | head weights | folded decision | unfolded decision | SetTask (fold) | firmware flash bytes (the model in its slot) | RAM bytes | bit-exact |")
 print("|---|---|---:|---:|---:|---:|---:|---|")
 for board in ("mps2-an386", "lm3s6965evb"):
     for bits in (8, 16):

@@ -51,6 +51,55 @@ macro_rules! i8_row {
     };
 }
 
+/// The three-row int16 pass of [`dot3_i16`] and [`dot3_w16`]: per four inputs, one `LDRD` of x̃
+/// and, per row, its four int16 weights loaded by `$load` (`"ldrd"` from aligned memory, `"ldr"`
+/// twice from blob bytes, which ARMv7-M allows unaligned), then two `SMLAD`s. Expands to the
+/// `asm!` statement; the caller's `unsafe` block states why its pointers and count are in bounds.
+macro_rules! i16_rows_asm {
+    ($load:tt, $a0:ident, $a1:ident, $a2:ident, $p0:expr, $p1:expr, $p2:expr, $px:expr, $n:expr) => {
+        asm!(
+            "2:",
+            "ldrd {xa}, {xb}, [{px}], #8",
+            i16_row!($load, "{p0}", "{a0}"),
+            i16_row!($load, "{p1}", "{a1}"),
+            i16_row!($load, "{p2}", "{a2}"),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            a0 = inout(reg) $a0,
+            a1 = inout(reg) $a1,
+            a2 = inout(reg) $a2,
+            p0 = inout(reg) $p0 => _,
+            p1 = inout(reg) $p1 => _,
+            p2 = inout(reg) $p2 => _,
+            px = inout(reg) $px => _,
+            n = inout(reg) $n => _,
+            xa = out(reg) _,
+            xb = out(reg) _,
+            va = out(reg) _,
+            vb = out(reg) _,
+            options(nostack, readonly, pure),
+        )
+    };
+}
+
+/// One int16 row's step of [`i16_rows_asm`]: its four weights loaded through the pointer register
+/// `$p`, then the two `SMLAD`s into `$acc`.
+macro_rules! i16_row {
+    ("ldrd", $p:literal, $acc:literal) => {
+        concat!("ldrd {va}, {vb}, [", $p, "], #8\n", smlad_pair!($acc))
+    };
+    ("ldr", $p:literal, $acc:literal) => {
+        concat!("ldr {va}, [", $p, "], #4\nldr {vb}, [", $p, "], #4\n", smlad_pair!($acc))
+    };
+}
+
+/// The two `SMLAD`s of one row: its weight pairs `{va}`, `{vb}` against x̃'s `{xa}`, `{xb}`.
+macro_rules! smlad_pair {
+    ($acc:literal) => {
+        concat!("smlad ", $acc, ", {va}, {xa}, ", $acc, "\nsmlad ", $acc, ", {vb}, {xb}, ", $acc, "\n")
+    };
+}
+
 /// The first `full` inputs (a positive multiple of 4, at most `cols`) of three int8 rows of
 /// `cols` against x̃ in kernel order.
 #[inline]
@@ -106,33 +155,16 @@ pub(super) fn dot3_i16(v: &[i16], cols: usize, full: usize, xt: &[i16]) -> Optio
     // every access stays inside them. The asm writes only its declared registers and the
     // flags, and touches no stack.
     unsafe {
-        asm!(
-            "2:",
-            "ldrd {xa}, {xb}, [{px}], #8",
-            "ldrd {va}, {vb}, [{p0}], #8",
-            "smlad {a0}, {va}, {xa}, {a0}",
-            "smlad {a0}, {vb}, {xb}, {a0}",
-            "ldrd {va}, {vb}, [{p1}], #8",
-            "smlad {a1}, {va}, {xa}, {a1}",
-            "smlad {a1}, {vb}, {xb}, {a1}",
-            "ldrd {va}, {vb}, [{p2}], #8",
-            "smlad {a2}, {va}, {xa}, {a2}",
-            "smlad {a2}, {vb}, {xb}, {a2}",
-            "subs {n}, {n}, #1",
-            "bne 2b",
-            a0 = inout(reg) a0,
-            a1 = inout(reg) a1,
-            a2 = inout(reg) a2,
-            p0 = inout(reg) v.as_ptr() => _,
-            p1 = inout(reg) v.as_ptr().wrapping_add(cols) => _,
-            p2 = inout(reg) v.as_ptr().wrapping_add(2 * cols) => _,
-            px = inout(reg) xt.as_ptr() => _,
-            n = inout(reg) full / 4 => _,
-            xa = out(reg) _,
-            xb = out(reg) _,
-            va = out(reg) _,
-            vb = out(reg) _,
-            options(nostack, readonly, pure),
+        i16_rows_asm!(
+            "ldrd",
+            a0,
+            a1,
+            a2,
+            v.as_ptr(),
+            v.as_ptr().wrapping_add(cols),
+            v.as_ptr().wrapping_add(2 * cols),
+            xt.as_ptr(),
+            full / 4
         );
     }
     Some([a0, a1, a2])
@@ -155,36 +187,16 @@ pub(super) fn dot3_w16(w: &[u8], cols: usize, full: usize, xt: &[i16]) -> Option
     // unaligned, which ARMv7-M allows. So every access stays inside the two slices. The asm
     // writes only its declared registers and the flags, and touches no stack.
     unsafe {
-        asm!(
-            "2:",
-            "ldrd {xa}, {xb}, [{px}], #8",
-            "ldr {va}, [{p0}], #4",
-            "ldr {vb}, [{p0}], #4",
-            "smlad {a0}, {va}, {xa}, {a0}",
-            "smlad {a0}, {vb}, {xb}, {a0}",
-            "ldr {va}, [{p1}], #4",
-            "ldr {vb}, [{p1}], #4",
-            "smlad {a1}, {va}, {xa}, {a1}",
-            "smlad {a1}, {vb}, {xb}, {a1}",
-            "ldr {va}, [{p2}], #4",
-            "ldr {vb}, [{p2}], #4",
-            "smlad {a2}, {va}, {xa}, {a2}",
-            "smlad {a2}, {vb}, {xb}, {a2}",
-            "subs {n}, {n}, #1",
-            "bne 2b",
-            a0 = inout(reg) a0,
-            a1 = inout(reg) a1,
-            a2 = inout(reg) a2,
-            p0 = inout(reg) w.as_ptr() => _,
-            p1 = inout(reg) w.as_ptr().wrapping_add(2 * cols) => _,
-            p2 = inout(reg) w.as_ptr().wrapping_add(4 * cols) => _,
-            px = inout(reg) xt.as_ptr() => _,
-            n = inout(reg) full / 4 => _,
-            xa = out(reg) _,
-            xb = out(reg) _,
-            va = out(reg) _,
-            vb = out(reg) _,
-            options(nostack, readonly, pure),
+        i16_rows_asm!(
+            "ldr",
+            a0,
+            a1,
+            a2,
+            w.as_ptr(),
+            w.as_ptr().wrapping_add(2 * cols),
+            w.as_ptr().wrapping_add(4 * cols),
+            xt.as_ptr(),
+            full / 4
         );
     }
     Some([a0, a1, a2])
