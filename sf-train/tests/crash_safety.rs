@@ -16,15 +16,23 @@ fn run_dir(name: &str) -> PathBuf {
     d
 }
 
-/// `configs/smoke.toml` with a checkpoint every 250 steps and a smaller net.
+/// `configs/smoke.toml` ten times longer (60 000 steps), with a checkpoint every 2 500 steps and a
+/// smaller net: long enough that the kills below land before the fast update finishes the run
+/// (at the smoke config's 6 000 steps it finished in under a second, before the third kill).
 fn config() -> String {
     let smoke =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/smoke.toml")).unwrap();
     let c = smoke
-        .replace("checkpoint_every = 1000", "checkpoint_every = 250")
-        .replace("eval_every = 1500", "eval_every = 750")
+        .replace("steps_per_task = 1500", "steps_per_task = 15000")
+        .replace("checkpoint_every = 1000", "checkpoint_every = 2500")
+        .replace("eval_every = 1500", "eval_every = 7500")
         .replace("hidden = [32, 32]", "hidden = [16, 16]");
-    assert!(c.contains("checkpoint_every = 250") && c.contains("eval_every = 750"), "smoke.toml changed");
+    assert!(
+        c.contains("steps_per_task = 15000")
+            && c.contains("checkpoint_every = 2500")
+            && c.contains("eval_every = 7500"),
+        "smoke.toml changed"
+    );
     c
 }
 
@@ -50,7 +58,7 @@ fn sigkill_during_training_loses_at_most_one_checkpoint_interval() {
     let config_path = dir.join("config.toml");
     std::fs::write(&config_path, config()).unwrap();
     let config = config_path;
-    let interval = 250;
+    let interval = 2500;
     // Kill at staggered moments (some land inside a checkpoint write), resuming each time.
     let mut kills = 0;
     let mut resume = false;
@@ -93,11 +101,11 @@ fn sigkill_during_training_loses_at_most_one_checkpoint_interval() {
     let out = train(&dir, &config, true).wait_with_output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let meta = read_meta(&resolve(&dir).unwrap()).unwrap();
-    assert_eq!(meta.step, 6000);
-    assert!(before < 6000);
+    assert_eq!(meta.step, 60_000);
+    assert!(before < 60_000);
     // The learning curve has one point per evaluation, in order, none lost or duplicated.
     let steps: Vec<usize> = meta.history.iter().map(|h| h.step).collect();
-    assert_eq!(steps, (1..=8).map(|i| i * 750).collect::<Vec<_>>());
+    assert_eq!(steps, (1..=8).map(|i| i * 7500).collect::<Vec<_>>());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
