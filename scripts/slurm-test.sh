@@ -136,9 +136,10 @@ check 'smoke-lr=0.0003 .*over 2 seed(s)' "$tmp/results.txt"
 check '4 finished (skipped)' "$tmp/again.txt"
 check 'nothing to submit' "$tmp/again.txt"
 
-# 5. Cancelled mid-run (longer jobs: 4 × 3000 steps), then resubmitted: the array tasks are
+# 5. Cancelled mid-run (longer jobs: 4 × 20 000 steps, several seconds even at the fast update's
+# speed, so the cancel lands mid-run), then resubmitted: the array tasks are
 # reported as cancelled, and the interrupted jobs resume from their checkpoints.
-sed -e 's|^steps_per_task = .*|steps_per_task = 3000|' -e 's|^seeds = .*|seeds = [0]|' \
+sed -e 's|^steps_per_task = .*|steps_per_task = 20000|' -e 's|^seeds = .*|seeds = [0]|' \
     -e 's|^name = .*|name = "cancel"|' sweeps/smoke.toml >"$tmp/cancel.toml"
 cancel=$tmp/shared/cancel
 "$SF_TRAIN" sweep --spec "$tmp/cancel.toml" --backend slurm --out "$cancel" --episodes 2 --poll 1 \
