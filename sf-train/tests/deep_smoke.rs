@@ -192,10 +192,10 @@ fn results_take_only_finished_runs() {
     let mut sf =
         Trainer::new(cfg.clone(), Objective::train_targets(), &runs.join("sfdqn-s0"), "test".into()).unwrap();
     sf.train(Some(600), |_| {}).unwrap();
-    let err = collect(&runs, &[0], 1, None).unwrap_err().to_string();
+    let err = collect(&runs, &[0], 1, None, None).unwrap_err().to_string();
     assert!(err.contains("sfdqn-s0 stopped at step 600 of 1200"), "{err}");
     sf.train(None, |_| {}).unwrap();
-    let err = collect(&runs, &[0], 1, None).unwrap_err().to_string();
+    let err = collect(&runs, &[0], 1, None, None).unwrap_err().to_string();
     assert!(err.contains("dqn-t4-s0"), "a missing baseline must be named: {err}");
     let dqn = |k: usize, stop: Option<usize>| {
         let dir = runs.join(format!("dqn-t{k}-s0"));
@@ -207,21 +207,21 @@ fn results_take_only_finished_runs() {
     for k in 4..12 {
         dqn(k, if k == 9 { Some(150) } else { None });
     }
-    let err = collect(&runs, &[0], 1, None).unwrap_err().to_string();
+    let err = collect(&runs, &[0], 1, None, None).unwrap_err().to_string();
     assert!(err.contains("dqn-t9-s0 stopped at step 150 of 300"), "{err}");
     dqn(9, None);
-    let table = collect(&runs, &[0], 1, None).unwrap();
+    let table = collect(&runs, &[0], 1, None, None).unwrap();
     assert_eq!(table.rows.iter().map(|r| r.target).collect::<Vec<_>>(), (4..12).collect::<Vec<_>>());
     // An ε override reaches every policy: at ε = 1 GPI, the sources and DQN all take the
     // episode stream's random actions, so each return is the random policy's to the bit.
-    let random = collect(&runs, &[0], 1, Some(1.0)).unwrap();
+    let random = collect(&runs, &[0], 1, Some(1.0), None).unwrap();
     assert_eq!(random.epsilon_override, Some(1.0));
     for r in &random.rows {
         assert_eq!((r.gpi, r.best_source, r.dqn), (r.random, r.random, r.random), "target {}", r.target);
     }
     assert!(table.rows.iter().any(|r| r.gpi != r.random), "ε 0.03 must not act at random");
     for bad in [1.5, -0.1, f64::NAN] {
-        let err = collect(&runs, &[0], 1, Some(bad)).unwrap_err().to_string();
+        let err = collect(&runs, &[0], 1, Some(bad), None).unwrap_err().to_string();
         assert!(err.contains("the evaluation ε = ") && err.contains("is outside [0, 1]"), "{err}");
     }
 }

@@ -155,8 +155,8 @@ pub fn eval(
     let checkpoint = &super::resolve_input(checkpoint, "--run")?;
     let (policy, meta) = sf_train::deep::results::load_policy(checkpoint)?;
     anyhow::ensure!(
-        meta.kind == "sfdqn",
-        "{} is a {} checkpoint; eval needs SF-DQN",
+        meta.kind == "sfdqn" || meta.kind == "usfa",
+        "{} is a {} checkpoint; eval needs SF-DQN or USFA",
         checkpoint.display(),
         meta.kind
     );
@@ -166,14 +166,21 @@ pub fn eval(
         ws.iter().map(|s| parse_w(s)).collect::<anyhow::Result<_>>()?
     };
     let eps = meta.config.epsilon_test;
-    let report = evaluate(&policy, &meta.tasks, &meta.config.reacher, &tasks, episodes, seed, eps);
+    let report = evaluate(&policy, &meta.tasks, &meta.config.reacher, &tasks, episodes, seed, eps)?;
     if let Some(steps) = learn_steps {
-        let (a, d, p) = (meta.shape.actions, meta.shape.features, meta.tasks.len());
+        let (a, d) = (meta.shape.actions, meta.shape.features);
         let mut out = Vec::new();
         for t in &report.tasks {
             let w_hat = learn_w(&meta.config.reacher, &t.w, steps, seed)?;
+            // A universal network acts by GPI over C = {ŵ} ∪ sources.
+            let view = if meta.shape.is_universal() {
+                policy.with_candidates(&sf_train::deep::usfa::candidates(&w_hat, &meta.tasks))?
+            } else {
+                policy.clone()
+            };
+            let p = view.blocks();
             let choose = |psi: &[f32]| gpi_argmax(psi, a, d, &w_hat, 0..p).1;
-            let learned = mean_return(&policy, &meta.config.reacher, &t.w, episodes, seed, eps, choose);
+            let learned = mean_return(&view, &meta.config.reacher, &t.w, episodes, seed, eps, choose);
             let w_error = w_hat.iter().zip(&t.w).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             out.push(serde_json::json!({
                 "w": t.w, "w_hat": w_hat, "w_error_max": w_error, "gpi_return_given_w": t.gpi_return,
@@ -225,27 +232,33 @@ pub fn results(
     seeds: Option<&str>,
     episodes: usize,
     epsilon: Option<f64>,
+    baselines: Option<&Path>,
     out: &Path,
 ) -> anyhow::Result<ExitCode> {
-    use sf_train::deep::results::{collect, load_policy};
+    use sf_train::deep::results::{collect, load_policy, transfer_run, Baselines};
     if runs.join(sf_train::sweep::spec::MANIFEST).exists() {
         anyhow::ensure!(
             seeds.is_none(),
             "--seeds: {} is a sweep folder, whose jobs name their own seeds; leave --seeds out",
             runs.display()
         );
+        anyhow::ensure!(
+            baselines.is_none(),
+            "--baselines: a sweep folder's table is not normalized by DQN; leave --baselines out"
+        );
         return sweep_results(runs, episodes, epsilon, out);
     }
+    let baselines = baselines.map(Baselines::read).transpose()?;
     let seeds: Vec<u64> = seeds
         .unwrap_or(DEFAULT_SEEDS)
         .split(',')
         .map(|s| s.trim().parse().with_context(|| format!("--seeds: {s:?}")))
         .collect::<anyhow::Result<_>>()?;
-    let r = collect(runs, &seeds, episodes, epsilon)?;
+    let r = collect(runs, &seeds, episodes, epsilon, baselines.as_ref())?;
     std::fs::create_dir_all(out).with_context(|| format!("creating --out {}", out.display()))?;
     std::fs::write(out.join("reacher-transfer.json"), serde_json::to_string_pretty(&r)?)?;
     // The pictures: error bars across seeds; learning curves of the first seed's run.
-    let (_, meta) = load_policy(&runs.join(format!("sfdqn-s{}", seeds[0])))?;
+    let (_, meta) = load_policy(&transfer_run(runs, seeds[0])?)?;
     sf_train::deep::results::plot(&r, &meta.history, meta.tasks.len(), out)?;
     for row in &r.rows {
         println!(
@@ -254,6 +267,13 @@ pub fn results(
         );
     }
     println!("mean normalized zero-shot GPI return: {:.3} ± {:.3} over {} seeds", r.mean, r.std, seeds.len());
+    let own: Vec<f64> = r.rows.iter().filter_map(|row| row.normalized_own_z).collect();
+    if !own.is_empty() {
+        println!(
+            "the universal network's own policy (z = w alone): {:.3} mean normalized return",
+            own.iter().sum::<f64>() / own.len() as f64
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 

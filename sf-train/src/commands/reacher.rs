@@ -86,6 +86,10 @@ pub enum ReacherCmd {
         /// (0: greedy).
         #[arg(long)]
         epsilon: Option<f64>,
+        /// Normalize by the DQN returns of this earlier reacher-transfer.json instead of training
+        /// dqn-t{k}-s{seed} runs (it must have been evaluated with the same episodes and ε).
+        #[arg(long, value_name = "FILE")]
+        baselines: Option<PathBuf>,
     },
     /// Average the online weights of a run's kept checkpoints (the newest two) into a new run
     /// directory that `eval`, `results` and `export` read; it cannot be resumed.
@@ -211,8 +215,15 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
             return super::deep::eval(&run, &w, episodes, seed, json, learn_w.then_some(learn_steps))
         }
         ReacherCmd::Export(a) => return super::export::export(&a),
-        ReacherCmd::Results { runs, seeds, episodes, out, epsilon } => {
-            return super::deep::results(&runs, seeds.as_deref(), episodes, epsilon, &out)
+        ReacherCmd::Results { runs, seeds, episodes, out, epsilon, baselines } => {
+            return super::deep::results(
+                &runs,
+                seeds.as_deref(),
+                episodes,
+                epsilon,
+                baselines.as_deref(),
+                &out,
+            )
         }
         ReacherCmd::Average { run, out } => {
             let command = format!("sf-train reacher average --run {} --out {}", run.display(), out.display());

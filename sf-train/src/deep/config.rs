@@ -40,6 +40,18 @@ pub enum Backend {
     Candle,
 }
 
+/// What the network learns.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// SF-DQN: one ψ̂_j per training task (Barreto et al. 2017).
+    #[default]
+    Sfdqn,
+    /// Universal successor features ψ̂(s, a, z) (Borsa et al. 2019): one network for every task
+    /// vector z, trained on z drawn from `usfa.dz` (see [`crate::deep::usfa`]).
+    Usfa,
+}
+
 fn is_fast(b: &Backend) -> bool {
     *b == Backend::Fast
 }
@@ -89,6 +101,12 @@ pub struct TrainConfig {
     /// bootstrapped from it. Omitted: both from the target network, as SFDQN.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub double_target: bool,
+    /// SF-DQN or universal SFs. Omitted: SF-DQN.
+    #[serde(default, skip_serializing_if = "is_sfdqn")]
+    pub method: Method,
+    /// The universal network's task distribution (read when `method = "usfa"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub usfa: Option<crate::deep::usfa::UsfaConfig>,
     /// The update's implementation. Omitted: fast (with its own fallback to candle).
     #[serde(default, skip_serializing_if = "is_fast")]
     pub backend: Backend,
@@ -101,6 +119,10 @@ pub struct TrainConfig {
     /// The environment.
     #[serde(default)]
     pub reacher: ReacherConfig,
+}
+
+fn is_sfdqn(m: &Method) -> bool {
+    *m == Method::Sfdqn
 }
 
 fn is_plain(h: &Head) -> bool {
@@ -126,6 +148,8 @@ impl Default for TrainConfig {
             layout: Layout::Shared,
             head: Head::Plain,
             double_target: false,
+            method: Method::Sfdqn,
+            usfa: None,
             backend: Backend::Fast,
             eval_every: 10_000,
             eval_episodes: 8,
@@ -217,6 +241,18 @@ impl TrainConfig {
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return Err("hidden must list at least one positive width".into());
+        }
+        if self.method == Method::Usfa {
+            if self.head != Head::Plain || self.layout != Layout::Shared || self.double_target {
+                return Err("method = \"usfa\" takes one plain head on one trunk: drop head, layout \
+                            and double_target"
+                    .into());
+            }
+            if let Some(u) = &self.usfa {
+                u.validate()?;
+            }
+        } else if self.usfa.is_some() {
+            return Err("[usfa] is read only with method = \"usfa\"".into());
         }
         if self.batch > self.replay {
             return Err(format!("batch = {} exceeds replay = {}", self.batch, self.replay));

@@ -72,6 +72,10 @@ pub struct TaskEval {
     pub source_returns: Vec<f64>,
     /// Uniformly random actions.
     pub random_return: f64,
+    /// A universal network's own policy for the task, greedy for ψ̂(s, a, w)ᵀw alone (GPI over
+    /// C = {w} without the sources); absent for SF-DQN.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub own_z_return: Option<f64>,
 }
 
 /// The `reacher eval` output.
@@ -87,7 +91,8 @@ pub struct EvalReport {
     pub tasks: Vec<TaskEval>,
 }
 
-/// Evaluates GPI, each source and random on every task in `ws`.
+/// Evaluates GPI, each source and random on every task in `ws`. For a universal network GPI is
+/// over C = {w} ∪ `sources` (candidate 0 is w), and each source is the network at z = w_j.
 pub fn evaluate(
     policy: &SfPolicy,
     sources: &[Vec<f64>],
@@ -96,26 +101,42 @@ pub fn evaluate(
     episodes: usize,
     seed: u64,
     epsilon: f64,
-) -> EvalReport {
+) -> anyhow::Result<EvalReport> {
     let (a, d) = (policy.shape.actions, policy.shape.features);
     let p = sources.len();
+    let universal = policy.shape.is_universal();
     let tasks = ws
         .iter()
         .map(|w| {
-            let gpi_return =
-                mean_return(policy, cfg, w, episodes, seed, epsilon, |psi| gpi_argmax(psi, a, d, w, 0..p).1);
+            // A universal network's view at C = {w} ∪ sources: block 0 is z = w, block j + 1 is
+            // source j; an SF network's blocks are its sources.
+            let view;
+            let (policy, first_source) = if universal {
+                view = policy.with_candidates(&super::usfa::candidates(w, sources))?;
+                (&view, 1)
+            } else {
+                (policy, 0)
+            };
+            let blocks = policy.blocks();
+            let gpi_return = mean_return(policy, cfg, w, episodes, seed, epsilon, |psi| {
+                gpi_argmax(psi, a, d, w, 0..blocks).1
+            });
             let source_returns = (0..p)
                 .map(|j| {
+                    let b = first_source + j;
                     mean_return(policy, cfg, w, episodes, seed, epsilon, |psi| {
-                        gpi_argmax(psi, a, d, &sources[j], j..=j).1
+                        gpi_argmax(psi, a, d, &sources[j], b..=b).1
                     })
                 })
                 .collect();
+            let own_z_return = universal.then(|| {
+                mean_return(policy, cfg, w, episodes, seed, epsilon, |psi| gpi_argmax(psi, a, d, w, 0..1).1)
+            });
             let random_return = mean_return(policy, cfg, w, episodes, seed, 1.0, |_| 0);
-            TaskEval { w: w.clone(), gpi_return, source_returns, random_return }
+            Ok(TaskEval { w: w.clone(), gpi_return, source_returns, random_return, own_z_return })
         })
-        .collect();
-    EvalReport { episodes, seed, epsilon, tasks }
+        .collect::<anyhow::Result<_>>()?;
+    Ok(EvalReport { episodes, seed, epsilon, tasks })
 }
 
 /// `--learn-w`: regresses ŵ from `steps` transitions of the random policy, observing φ and the

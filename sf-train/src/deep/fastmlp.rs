@@ -43,6 +43,18 @@ use super::config::{Head, Layout};
 use super::net::NetShape;
 use super::replay::Batch;
 
+/// How the loss picks the bootstrap action `a'` at each next state.
+#[derive(Debug, Clone, Copy)]
+pub enum Bootstrap<'a> {
+    /// Greedy for each policy's own `w_j` by the target network (training).
+    Greedy,
+    /// Fixed actions, `[B][P]` (settling).
+    Frozen(&'a [u32]),
+    /// A universal network's target: row r's task vector `z_r` (`[B][d]`, also the last `d`
+    /// inputs of its observation) picks `argmax_a ψ̂⁻(s'_r, a, z_r)ᵀ z_r`.
+    PerRow(&'a [f32]),
+}
+
 /// Parameter-shaped arrays by checkpoint name (`trunk{t}.{l}.weight`, …), `[out][in]` layout.
 pub type Named = Vec<(String, Vec<f32>)>;
 
@@ -169,7 +181,9 @@ pub struct FastSf {
     step_t: i32,
     /// `w_j`, `[P][d]`.
     w: Vec<f32>,
-    /// Folded target scores `M_j`, stored transposed as `[h][P·A]`, and `β_j`, `[P][A]`.
+    /// Folded target scores `M_j`, stored transposed as `[h][P·A]`, and `β_j`, `[P][A]`. For a
+    /// universal network, whose task varies by row, the target head itself, transposed
+    /// `[h][A·d]`, and its bias.
     fold_w: Vec<f32>,
     fold_b: Vec<f32>,
     s: Scratch,
@@ -193,8 +207,10 @@ impl FastSf {
         if let Some(what) = unsupported(shape, false) {
             anyhow::bail!("the fast SF-DQN update does not implement {what}");
         }
+        // A universal network's tasks come with each row (`Bootstrap::PerRow`); `tasks` is unused.
         anyhow::ensure!(
-            tasks.len() == shape.policies && tasks.iter().all(|w| w.len() == shape.features),
+            shape.is_universal()
+                || (tasks.len() == shape.policies && tasks.iter().all(|w| w.len() == shape.features)),
             "{} task vectors for {} policies of {} features",
             tasks.len(),
             shape.policies,
@@ -319,6 +335,17 @@ impl FastSf {
     fn refold(&mut self) {
         let (p, a, d) = (self.shape.policies, self.shape.actions, self.shape.features);
         let h = self.plan.heads[0].inputs;
+        if self.shape.is_universal() {
+            let hd = self.plan.heads[0];
+            self.fold_w = vec![0.0; h * a * d];
+            for r in 0..a * d {
+                for i in 0..h {
+                    self.fold_w[i * a * d + r] = self.target[hd.w + r * h + i];
+                }
+            }
+            self.fold_b = self.target[hd.b..hd.b + a * d].to_vec();
+            return;
+        }
         self.fold_w = vec![0.0; p * a * h];
         self.fold_b = vec![0.0; p * a];
         for j in 0..p {
@@ -380,13 +407,12 @@ impl FastSf {
     }
 
     /// The loss `Σ_{b, j<active, k} (ψ̂_j(s,a)[k] − φ[k] − γ ψ̂⁻_j(s', a'_j)[k])² / (B·active·d)`
-    /// of `batch`, keeping what [`FastSf::descend`] needs. `frozen`, if given, fixes the bootstrap
-    /// actions `a'_j` (`[B][P]`) instead of the greedy ones.
-    pub fn loss(&mut self, batch: &Batch, active: usize, gamma: f64, frozen: Option<&[u32]>) -> f32 {
+    /// of `batch`, keeping what [`FastSf::descend`] needs; `boot` says how `a'_j` is chosen.
+    pub fn loss(&mut self, batch: &Batch, active: usize, gamma: f64, boot: Bootstrap) -> f32 {
         if self.fma {
-            fma::loss(self, batch, active, gamma, frozen)
+            fma::loss(self, batch, active, gamma, boot)
         } else {
-            loss_impl::<false>(self, batch, active, gamma, frozen)
+            loss_impl::<false>(self, batch, active, gamma, boot)
         }
     }
 
@@ -455,8 +481,8 @@ mod fma {
     use super::*;
 
     #[target_feature(enable = "avx2,fma")]
-    fn loss_avx(f: &mut FastSf, batch: &Batch, active: usize, gamma: f64, frozen: Option<&[u32]>) -> f32 {
-        loss_impl::<true>(f, batch, active, gamma, frozen)
+    fn loss_avx(f: &mut FastSf, batch: &Batch, active: usize, gamma: f64, boot: Bootstrap) -> f32 {
+        loss_impl::<true>(f, batch, active, gamma, boot)
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -469,16 +495,10 @@ mod fma {
         backward_impl::<true>(f)
     }
 
-    pub(super) fn loss(
-        f: &mut FastSf,
-        batch: &Batch,
-        active: usize,
-        gamma: f64,
-        frozen: Option<&[u32]>,
-    ) -> f32 {
+    pub(super) fn loss(f: &mut FastSf, batch: &Batch, active: usize, gamma: f64, boot: Bootstrap) -> f32 {
         debug_assert!(f.fma);
         // SAFETY: `f.fma` is set only when the CPU reports AVX2 and FMA.
-        unsafe { loss_avx(f, batch, active, gamma, frozen) }
+        unsafe { loss_avx(f, batch, active, gamma, boot) }
     }
 
     pub(super) fn descend(f: &mut FastSf, lr: f64) {
@@ -497,8 +517,8 @@ mod fma {
 #[cfg(not(target_arch = "x86_64"))]
 mod fma {
     use super::*;
-    pub(super) fn loss(f: &mut FastSf, b: &Batch, a: usize, g: f64, fr: Option<&[u32]>) -> f32 {
-        loss_impl::<false>(f, b, a, g, fr)
+    pub(super) fn loss(f: &mut FastSf, b: &Batch, a: usize, g: f64, boot: Bootstrap) -> f32 {
+        loss_impl::<false>(f, b, a, g, boot)
     }
     pub(super) fn descend(f: &mut FastSf, lr: f64) {
         descend_impl::<false>(f, lr)
@@ -682,7 +702,7 @@ fn loss_impl<const F: bool>(
     batch: &Batch,
     active: usize,
     gamma: f64,
-    frozen: Option<&[u32]>,
+    bootstrap: Bootstrap,
 ) -> f32 {
     let (p, na, d) = (f.shape.policies, f.shape.actions, f.shape.features);
     let b = batch.action.len();
@@ -694,7 +714,15 @@ fn loss_impl<const F: bool>(
         trunk_batch::<F>(&f.plan.trunks[t], &f.online, &batch.obs, b, &mut f.s.online[t]);
         trunk_batch::<F>(&f.plan.trunks[t], &f.target, &batch.next_obs, b, &mut f.s.target[t]);
     }
-    if frozen.is_none() {
+    if let Bootstrap::PerRow(_) = bootstrap {
+        // The whole target head at every next state, `[B][A·d]`: the task differs by row.
+        let h = f.plan.heads[0].inputs;
+        f.s.q.clear();
+        f.s.q.resize(b * na * d, 0.0);
+        if let Some(hn) = f.s.target.first().and_then(|t| t.h.last()) {
+            gemm::<F>(b, h, na * d, hn, h, 1, &f.fold_w, &mut f.s.q, false);
+        }
+    } else if let Bootstrap::Greedy = bootstrap {
         // Every policy's greedy scores of every next state in one product, `[B][P·A]`.
         let h = f.plan.heads[0].inputs;
         f.s.q.clear();
@@ -746,9 +774,29 @@ fn loss_impl<const F: bool>(
                 let row = a * d + k;
                 *pk = dot::<F>(&f.online[hd.w + row * hw..hd.w + (row + 1) * hw], h) + f.online[hd.b + row];
             }
-            let next = match frozen {
-                Some(fr) => fr[r * p + j] as usize,
-                None => {
+            let next = match bootstrap {
+                Bootstrap::Frozen(fr) => fr[r * p + j] as usize,
+                Bootstrap::PerRow(z) => {
+                    let z = &z[r * d..(r + 1) * d];
+                    let psi = &f.s.q[r * na * d..(r + 1) * na * d];
+                    let mut best = 0;
+                    let mut best_q = f32::NEG_INFINITY;
+                    for act in 0..na {
+                        let mut q = 0.0f32;
+                        for k in 0..d {
+                            q += (psi[act * d + k] + f.fold_b[act * d + k]) * z[k];
+                        }
+                        if act == 0 || q > best_q {
+                            best = act;
+                            best_q = q;
+                        }
+                    }
+                    for (k, bk) in boot.iter_mut().enumerate() {
+                        *bk = psi[best * d + k] + f.fold_b[best * d + k];
+                    }
+                    best
+                }
+                Bootstrap::Greedy => {
                     // First maximum, as candle's argmax.
                     let mut best = 0;
                     let mut best_q = f32::NEG_INFINITY;
@@ -762,9 +810,12 @@ fn loss_impl<const F: bool>(
                     best
                 }
             };
-            for (k, bk) in boot.iter_mut().enumerate() {
-                let row = next * d + k;
-                *bk = dot::<F>(&f.target[hd.w + row * hw..hd.w + (row + 1) * hw], hn) + f.target[hd.b + row];
+            if !matches!(bootstrap, Bootstrap::PerRow(_)) {
+                for (k, bk) in boot.iter_mut().enumerate() {
+                    let row = next * d + k;
+                    *bk = dot::<F>(&f.target[hd.w + row * hw..hd.w + (row + 1) * hw], hn)
+                        + f.target[hd.b + row];
+                }
             }
             let e = &mut f.s.e[(r * p + j) * d..(r * p + j + 1) * d];
             for k in 0..d {

@@ -11,3 +11,4 @@ pub mod policy;
 pub mod replay;
 pub mod results;
 pub mod sfdqn;
+pub mod usfa;

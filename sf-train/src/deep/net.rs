@@ -24,6 +24,15 @@ pub struct NetShape {
     /// Plain or dueling heads (checkpoints written before heads had a choice are plain).
     #[serde(default)]
     pub head: Head,
+    /// Of the `inputs`, how many at the end are a task vector z rather than the observation: 0
+    /// for SF-DQN, the feature count for a universal network ψ(s, a, z) (USFA), which has one
+    /// policy and takes `[observation; z]`.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub task_inputs: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl NetShape {
@@ -33,6 +42,16 @@ impl NetShape {
             Layout::Shared => 1,
             Layout::PerPolicy => self.policies,
         }
+    }
+
+    /// True for a universal network ψ(s, a, z).
+    pub fn is_universal(&self) -> bool {
+        self.task_inputs > 0
+    }
+
+    /// The observation's length: the inputs that are not the task vector.
+    pub fn obs_inputs(&self) -> usize {
+        self.inputs - self.task_inputs
     }
 }
 

@@ -37,6 +37,11 @@ pub struct SfPolicy {
     pub trunks: Vec<Vec<DenseF32>>,
     /// One head per policy, rows `a·d + k`.
     pub heads: Vec<DenseF32>,
+    /// For a universal network ψ(s, a, z) ([`NetShape::is_universal`]): the task vectors z the
+    /// policy is evaluated at, each appended to the observation. [`SfPolicy::psi`] then returns
+    /// one block per candidate, as a network of `candidates.len()` policies would, so GPI over
+    /// them is GPI over the candidate set C. Empty for SF-DQN.
+    pub candidates: Vec<Vec<f32>>,
 }
 
 fn dense(vars: &VarMap, name: &str) -> anyhow::Result<DenseF32> {
@@ -81,12 +86,46 @@ impl SfPolicy {
                 })
             })
             .collect::<anyhow::Result<_>>()?;
-        Ok(SfPolicy { shape: NetShape { head: Head::Plain, ..shape.clone() }, trunks, heads })
+        Ok(SfPolicy {
+            shape: NetShape { head: Head::Plain, ..shape.clone() },
+            trunks,
+            heads,
+            candidates: Vec::new(),
+        })
+    }
+
+    /// A universal network evaluated at the candidate task vectors `zs` (see
+    /// [`SfPolicy::candidates`]); `zs` must have the network's task width.
+    pub fn with_candidates(&self, zs: &[Vec<f64>]) -> anyhow::Result<SfPolicy> {
+        let width = self.shape.task_inputs;
+        anyhow::ensure!(width > 0, "candidate task vectors need a universal network (USFA)");
+        if let Some(z) = zs.iter().find(|z| z.len() != width) {
+            anyhow::bail!("a candidate task vector has {} entries, the network takes {width}", z.len());
+        }
+        let candidates = zs.iter().map(|z| z.iter().map(|&v| v as f32).collect()).collect();
+        Ok(SfPolicy { candidates, ..self.clone() })
+    }
+
+    /// How many ψ blocks [`SfPolicy::psi`] returns: the policies, or for a universal network the
+    /// candidates.
+    pub fn blocks(&self) -> usize {
+        if self.shape.is_universal() {
+            self.candidates.len()
+        } else {
+            self.heads.len()
+        }
     }
 
     /// Ψ̂(obs) flattened `(j·A + a)·d + k`.
     pub fn psi(&self, obs: &[f64]) -> Vec<f32> {
         let x: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
+        if self.shape.is_universal() {
+            let mut out = Vec::with_capacity(self.blocks() * self.shape.actions * self.shape.features);
+            for j in 0..self.candidates.len() {
+                out.extend(self.psi_of_f32(j, &x));
+            }
+            return out;
+        }
         let shared = matches!(self.shape.layout, Layout::Shared).then(|| self.trunk_out(0, &x));
         let mut out = Vec::with_capacity(self.shape.policies * self.shape.actions * self.shape.features);
         let mut y = Vec::new();
@@ -107,11 +146,21 @@ impl SfPolicy {
 
     /// Policy `j`'s `ψ̂_j(obs, ·)` alone, flattened `a·d + k`: one trunk and one head, for callers
     /// that follow a single source policy.
+    /// For a universal network, `j` indexes the candidates.
     pub fn psi_of(&self, j: usize, obs: &[f64]) -> Vec<f32> {
         let x: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
-        let t = if matches!(self.shape.layout, Layout::Shared) { 0 } else { j };
+        self.psi_of_f32(j, &x)
+    }
+
+    fn psi_of_f32(&self, j: usize, x: &[f32]) -> Vec<f32> {
         let mut y = Vec::new();
-        self.heads[j].apply(&self.trunk_out(t, &x), false, &mut y);
+        if self.shape.is_universal() {
+            let input: Vec<f32> = x.iter().chain(&self.candidates[j]).copied().collect();
+            self.heads[0].apply(&self.trunk_out(0, &input), false, &mut y);
+            return y;
+        }
+        let t = if matches!(self.shape.layout, Layout::Shared) { 0 } else { j };
+        self.heads[j].apply(&self.trunk_out(t, x), false, &mut y);
         y
     }
 
@@ -188,6 +237,7 @@ mod tests {
                 features: 12,
                 layout,
                 head,
+                task_inputs: 0,
             };
             let vars = VarMap::new();
             let net = SfNet::new(&vars, shape.clone()).unwrap();
@@ -210,5 +260,51 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A universal policy's blocks are the network at `[obs; z_c]` for each candidate, and a
+    /// candidate width other than the network's is refused by name.
+    #[test]
+    fn a_universal_view_evaluates_the_network_at_each_candidate() {
+        let shape = NetShape {
+            inputs: 6 + 12,
+            hidden: vec![8, 8],
+            policies: 1,
+            actions: 9,
+            features: 12,
+            layout: Layout::Shared,
+            head: Head::Plain,
+            task_inputs: 12,
+        };
+        let vars = VarMap::new();
+        let net = SfNet::new(&vars, shape.clone()).unwrap();
+        seeded_init(&vars, 3).unwrap();
+        let policy = SfPolicy::from_vars(&vars, &shape).unwrap();
+        let zs: Vec<Vec<f64>> =
+            (0..3).map(|c| (0..12).map(|k| ((c * 12 + k) as f64).cos()).collect()).collect();
+        let view = policy.with_candidates(&zs).unwrap();
+        assert_eq!(view.blocks(), 3);
+        let obs: Vec<f64> = (0..6).map(|k| (k as f64 * 0.9).sin()).collect();
+        let got = view.psi(&obs);
+        assert_eq!(got.len(), 3 * 108);
+        for (c, z) in zs.iter().enumerate() {
+            let x: Vec<f32> = obs.iter().chain(z).map(|&v| v as f32).collect();
+            let want: Vec<f32> = net
+                .forward(&Tensor::from_vec(x, (1, 18), &Device::Cpu).unwrap())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            for (g, w) in got[c * 108..(c + 1) * 108].iter().zip(&want) {
+                assert!((g - w).abs() < 1e-5, "candidate {c}: {g} vs {w}");
+            }
+            assert_eq!(view.psi_of(c, &obs), &got[c * 108..(c + 1) * 108]);
+        }
+        let err = policy.with_candidates(&[vec![1.0; 11]]).unwrap_err().to_string();
+        assert!(err.contains("has 11 entries, the network takes 12"), "{err}");
+        assert!(SfPolicy { shape: NetShape { task_inputs: 0, ..shape }, ..policy }
+            .with_candidates(&zs)
+            .is_err());
     }
 }

@@ -57,6 +57,10 @@ pub struct Row {
     pub normalized_gpi: f64,
     /// `(best_source − random) / (dqn − random)`.
     pub normalized_best_source: f64,
+    /// A universal network's own policy for the task (z = w alone), normalized like GPI;
+    /// absent for SF-DQN.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub normalized_own_z: Option<f64>,
 }
 
 /// The whole table with its summary.
@@ -79,13 +83,85 @@ pub struct TransferResults {
     pub sfdqn_wall_seconds: Vec<f64>,
 }
 
-/// Evaluates `runs/sfdqn-s{seed}` and `runs/dqn-t{k}-s{seed}`, each of which must have finished,
-/// with each run's `epsilon_test`, or with `epsilon` (in [0, 1]) for all of them when given.
+/// The transfer run of `seed` in `runs`: `sfdqn-s{seed}` (SF-DQN) or `usfa-s{seed}` (a universal
+/// network), exactly one of which must exist.
+pub fn transfer_run(runs: &Path, seed: u64) -> anyhow::Result<std::path::PathBuf> {
+    let found: Vec<_> =
+        ["sfdqn", "usfa"].iter().map(|m| runs.join(format!("{m}-s{seed}"))).filter(|p| p.exists()).collect();
+    match found.as_slice() {
+        [one] => Ok(one.clone()),
+        [] => anyhow::bail!(
+            "{} holds neither sfdqn-s{seed} nor usfa-s{seed}: train seed {seed} first",
+            runs.display()
+        ),
+        _ => anyhow::bail!(
+            "{} holds both sfdqn-s{seed} and usfa-s{seed}; keep one method per folder",
+            runs.display()
+        ),
+    }
+}
+
+/// DQN returns taken from an earlier table (`--baselines`) instead of from `dqn-t{k}-s{seed}` runs,
+/// so that a new method is normalized by exactly the baselines of a published table.
+#[derive(Debug, Clone)]
+pub struct Baselines {
+    /// The table's file, for error messages.
+    pub path: std::path::PathBuf,
+    /// Its contents.
+    pub table: TransferResults,
+}
+
+impl Baselines {
+    /// Reads a `reacher-transfer.json`.
+    pub fn read(path: &Path) -> anyhow::Result<Baselines> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("--baselines {}: {e}", path.display()))?;
+        let table = serde_json::from_str(&text).map_err(|e| {
+            anyhow::anyhow!("--baselines {}: not a reacher-transfer.json: {e}", path.display())
+        })?;
+        Ok(Baselines { path: path.to_path_buf(), table })
+    }
+
+    /// The DQN return of (seed, target). The table must have been evaluated as this one is (the
+    /// same episodes and ε): its random return, which depends only on the episode starts, must
+    /// equal `random` to rounding.
+    fn dqn(
+        &self,
+        seed: u64,
+        target: usize,
+        episodes: usize,
+        eps: Option<f64>,
+        random: f64,
+    ) -> anyhow::Result<f64> {
+        let p = self.path.display();
+        anyhow::ensure!(
+            self.table.episodes == episodes && self.table.epsilon_override == eps,
+            "--baselines {p} was evaluated with {} episodes and ε override {:?}, this table with {episodes} and {eps:?}",
+            self.table.episodes,
+            self.table.epsilon_override
+        );
+        let row = self.table.rows.iter().find(|r| r.seed == seed && r.target == target).ok_or_else(|| {
+            anyhow::anyhow!("--baselines {p} has no entry for seed {seed}, target {target}")
+        })?;
+        anyhow::ensure!(
+            (row.random - random).abs() <= 1e-9 * random.abs().max(1.0),
+            "--baselines {p}: seed {seed}, target {target} has random return {}, this evaluation {random}: \
+             the episodes differ, so its DQN returns are not comparable",
+            row.random
+        );
+        Ok(row.dqn)
+    }
+}
+
+/// Evaluates the transfer run of each seed ([`transfer_run`]) and the DQN baselines
+/// `runs/dqn-t{k}-s{seed}` (or those of `baselines`), each of which must have finished, with each
+/// run's `epsilon_test`, or with `epsilon` (in [0, 1]) for all of them when given.
 pub fn collect(
     runs: &Path,
     seeds: &[u64],
     episodes: usize,
     epsilon: Option<f64>,
+    baselines: Option<&Baselines>,
 ) -> anyhow::Result<TransferResults> {
     if let Some(e) = epsilon {
         check_epsilon("the evaluation ε", e).map_err(anyhow::Error::msg)?;
@@ -93,7 +169,7 @@ pub fn collect(
     let mut rows = Vec::new();
     let mut walls = Vec::new();
     for &seed in seeds {
-        let (policy, meta) = load_finished(&runs.join(format!("sfdqn-s{seed}")))?;
+        let (policy, meta) = load_finished(&transfer_run(runs, seed)?)?;
         walls.push(meta.wall_seconds);
         let ws: Vec<Vec<f64>> = TEST_TARGETS.iter().map(|&k| one_hot(k)).collect();
         // Episode starts fixed by a seed distinct from training.
@@ -106,18 +182,23 @@ pub fn collect(
             episodes,
             eval_seed,
             epsilon.unwrap_or(meta.config.epsilon_test),
-        );
+        )?;
         for (t, &k) in report.tasks.iter().zip(TEST_TARGETS.iter()) {
-            let (q, qm) = load_finished(&runs.join(format!("dqn-t{k}-s{seed}")))?;
-            let dqn = mean_return(
-                &q,
-                &qm.config.reacher,
-                &t.w,
-                episodes,
-                eval_seed,
-                epsilon.unwrap_or(qm.config.epsilon_test),
-                |psi| gpi_argmax(psi, ACTIONS, 1, &[1.0], 0..1).1,
-            );
+            let dqn = match baselines {
+                Some(b) => b.dqn(seed, k, episodes, epsilon, t.random_return)?,
+                None => {
+                    let (q, qm) = load_finished(&runs.join(format!("dqn-t{k}-s{seed}")))?;
+                    mean_return(
+                        &q,
+                        &qm.config.reacher,
+                        &t.w,
+                        episodes,
+                        eval_seed,
+                        epsilon.unwrap_or(qm.config.epsilon_test),
+                        |psi| gpi_argmax(psi, ACTIONS, 1, &[1.0], 0..1).1,
+                    )
+                }
+            };
             let best = t.source_returns.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             let norm = |x: f64| (x - t.random_return) / (dqn - t.random_return);
             rows.push(Row {
@@ -129,6 +210,7 @@ pub fn collect(
                 random: t.random_return,
                 normalized_gpi: norm(t.gpi_return),
                 normalized_best_source: norm(best),
+                normalized_own_z: t.own_z_return.map(norm),
             });
         }
     }
@@ -316,7 +398,7 @@ pub fn collect_sweep(dir: &Path, episodes: usize, epsilon: Option<f64>) -> anyho
             episodes,
             1000 + j.seed,
             epsilon.unwrap_or(meta.config.epsilon_test),
-        );
+        )?;
         let targets: Vec<TargetReturns> = report
             .tasks
             .iter()

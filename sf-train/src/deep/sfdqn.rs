@@ -20,12 +20,13 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::checkpoint::{self, EvalPoint, Meta};
-use super::config::{Backend, TrainConfig};
+use super::config::{Backend, Method, TrainConfig};
 use super::eval::mean_return;
-use super::fastmlp::{self, FastSf};
+use super::fastmlp::{self, Bootstrap, FastSf};
 use super::net::{all_finite, copy_vars, seeded_init, NetShape, SfNet};
 use super::policy::{gpi_argmax, SfPolicy};
 use super::replay::{Batch, Replay};
+use super::usfa::{self, UsfaConfig};
 use crate::env::Env;
 use crate::reacher::config::{ACTIONS, FEATURES, OBS_DIM, TARGETS, TRAIN_TARGETS};
 use crate::reacher::env::{Observation, Reacher};
@@ -101,6 +102,8 @@ pub struct Trainer {
     /// Task weights per policy in the network's feature space.
     tasks: Vec<Vec<f64>>,
     dqn_task: Option<Vec<f64>>,
+    /// The task distribution of a universal network (`method = "usfa"`).
+    usfa: Option<UsfaConfig>,
     shape: NetShape,
     online: VarMap,
     net: SfNet,
@@ -145,19 +148,26 @@ impl Trainer {
         command: String,
     ) -> anyhow::Result<Trainer> {
         cfg.validate().map_err(anyhow::Error::msg)?;
+        let universal = cfg.method == Method::Usfa;
         let (kind, tasks, dqn_task, features) = match objective {
+            Objective::Sf(ws) if universal => ("usfa", ws, None, FEATURES),
             Objective::Sf(ws) => ("sfdqn", ws, None, FEATURES),
+            Objective::Dqn(_) if universal => anyhow::bail!("a DQN baseline is not a universal network"),
             Objective::Dqn(w) => ("dqn", vec![vec![1.0]], Some(w), 1),
         };
+        // A universal network: one head on `[observation; z]`.
+        let task_inputs = if universal { FEATURES } else { 0 };
         let shape = NetShape {
-            inputs: OBS_DIM,
+            inputs: OBS_DIM + task_inputs,
             hidden: cfg.hidden.clone(),
-            policies: tasks.len(),
+            policies: if universal { 1 } else { tasks.len() },
             actions: ACTIONS,
             features,
             layout: cfg.layout,
             head: cfg.head,
+            task_inputs,
         };
+        let usfa = universal.then(|| cfg.usfa.clone().unwrap_or_default());
         let online = VarMap::new();
         let net = SfNet::new(&online, shape.clone())?;
         seeded_init(&online, cfg.seed)?;
@@ -182,6 +192,7 @@ impl Trainer {
             kind,
             tasks,
             dqn_task,
+            usfa,
             shape,
             online,
             net,
@@ -265,6 +276,34 @@ impl Trainer {
         (self.step / self.cfg.steps_per_task).min(self.tasks.len() - 1)
     }
 
+    /// ψ̂ at `obs` of every policy up to `last`: a universal network's at the candidates
+    /// `w_0 … w_last`, one block each.
+    fn psi_now(&self, obs: &[f32], last: usize) -> anyhow::Result<Vec<f32>> {
+        if self.shape.is_universal() {
+            let mut out = Vec::new();
+            for z in &self.tasks[..=last] {
+                let x: Vec<f32> = obs.iter().copied().chain(z.iter().map(|&v| v as f32)).collect();
+                out.extend(match &self.fast {
+                    Some(f) => f.psi(&x, 0),
+                    None => self
+                        .net
+                        .forward(&Tensor::from_vec(x, (1, self.shape.inputs), &Device::Cpu)?)?
+                        .flatten_all()?
+                        .to_vec1()?,
+                });
+            }
+            return Ok(out);
+        }
+        Ok(match &self.fast {
+            Some(f) => f.psi(obs, last),
+            None => self
+                .net
+                .forward(&Tensor::from_vec(obs.to_vec(), (1, OBS_DIM), &Device::Cpu)?)?
+                .flatten_all()?
+                .to_vec1()?,
+        })
+    }
+
     /// Maps the environment's 12 features to the network's feature space.
     fn features(&self, phi: &[f64; FEATURES]) -> Vec<f64> {
         match &self.dqn_task {
@@ -279,26 +318,40 @@ impl Trainer {
         }
         let i = self.task();
         let obs: Vec<f32> = self.obs.iter().map(|&v| v as f32).collect();
-        let psi: Vec<f32> = match &self.fast {
-            Some(f) => f.psi(&obs, i),
-            None => self
-                .net
-                .forward(&Tensor::from_vec(obs, (1, OBS_DIM), &Device::Cpu)?)?
-                .flatten_all()?
-                .to_vec1()?,
-        };
+        let psi = self.psi_now(&obs, i)?;
         Ok(gpi_argmax(&psi, ACTIONS, self.shape.features, &self.tasks[i], 0..=i).1)
     }
 
     fn update(&mut self, task: usize) -> anyhow::Result<f64> {
         let batch = self.replay.sample(self.cfg.batch, &mut self.rng);
+        if let Some(u) = &self.usfa {
+            return self.update_universal(batch, &u.clone());
+        }
         if self.fast.is_some() {
-            return self.descend_fast(&batch, task + 1, None, self.cfg.lr_at(self.step));
+            return self.descend_fast(&batch, task + 1, Bootstrap::Greedy, self.cfg.lr_at(self.step));
         }
         let next = obs_tensor(&batch.next_obs)?;
         let next_psi = self.target_net.forward(&next)?.detach();
         let boot = self.training_bootstrap(&next, &next_psi)?;
         self.descend(&batch, &boot, task + 1, self.cfg.lr_at(self.step))
+    }
+
+    /// A universal network's update: every transition of `batch` with `z_per_sample` task vectors
+    /// from D_z (see [`crate::deep::usfa`]), each bootstrapped greedily for its own z.
+    fn update_universal(&mut self, batch: Batch, u: &UsfaConfig) -> anyhow::Result<f64> {
+        let zs: Vec<Vec<f64>> =
+            (0..batch.action.len() * u.z_per_sample).map(|_| u.sample(&self.tasks, &mut self.rng)).collect();
+        let (rows, z) = usfa::expand(&batch, &zs);
+        let lr = self.cfg.lr_at(self.step);
+        if self.fast.is_some() {
+            return self.descend_fast(&rows, 1, Bootstrap::PerRow(&z), lr);
+        }
+        let n = rows.action.len();
+        let next = Tensor::from_slice(&rows.next_obs, (n, self.shape.inputs), &Device::Cpu)?;
+        let next_psi = self.target_net.forward(&next)?.detach();
+        let w = Tensor::from_vec(z, (n, 1, 1, self.shape.features), &Device::Cpu)?;
+        let boot = bootstrap(&next_psi, &next_psi, &w)?;
+        self.descend(&rows, &boot, 1, lr)
     }
 
     /// Training's bootstrap `ψ⁻_j(s', a'_j)`, `a'_j` greedy for `w_j` by the target network, or
@@ -339,7 +392,7 @@ impl Trainer {
     fn candle_loss(&self, batch: &Batch, boot: &Tensor, active: usize) -> candle_core::Result<Tensor> {
         let (b, p, d) = (batch.action.len(), self.shape.policies, self.shape.features);
         let dev = Device::Cpu;
-        let obs = obs_tensor(&batch.obs)?;
+        let obs = Tensor::from_slice(&batch.obs, (b, self.shape.inputs), &dev)?;
         let phi = Tensor::from_slice(&batch.phi, (b, 1, d), &dev)?;
         let act = Tensor::from_slice(&batch.action, (b, 1, 1, 1), &dev)?
             .broadcast_as((b, p, 1, d))?
@@ -357,12 +410,12 @@ impl Trainer {
         &mut self,
         batch: &Batch,
         active: usize,
-        frozen: Option<&[u32]>,
+        boot: Bootstrap,
         lr: f64,
     ) -> anyhow::Result<f64> {
         let poison = self.poison_at_update == Some(self.updates);
         let Some(f) = self.fast.as_mut() else { anyhow::bail!("the fast update is not in use") };
-        let mut value = f64::from(f.loss(batch, active, self.cfg.gamma, frozen));
+        let mut value = f64::from(f.loss(batch, active, self.cfg.gamma, boot));
         if poison {
             value *= f64::NAN;
         }
@@ -408,6 +461,10 @@ impl Trainer {
         mut progress: impl FnMut(usize, f64),
     ) -> anyhow::Result<()> {
         anyhow::ensure!(
+            !self.shape.is_universal(),
+            "settling fits the SFs of fixed source policies; a universal network has no fixed ones"
+        );
+        anyhow::ensure!(
             self.step == self.total_steps(),
             "settling follows a finished run; this one is at environment step {} of {}",
             self.step,
@@ -436,7 +493,11 @@ impl Trainer {
                     }
                     Settle::Moving => None,
                 };
-                let l = self.descend_fast(&batch, p, a.as_deref(), lr)?;
+                let boot = match &a {
+                    Some(a) => Bootstrap::Frozen(a),
+                    None => Bootstrap::Greedy,
+                };
+                let l = self.descend_fast(&batch, p, boot, lr)?;
                 progress(u + 1, l);
                 continue;
             }
@@ -524,6 +585,7 @@ impl Trainer {
     /// `bench/torch_sfdqn.py --check`, which recomputes them with PyTorch.
     pub fn update_record(&mut self, task: usize) -> anyhow::Result<serde_json::Value> {
         anyhow::ensure!(task < self.tasks.len(), "task {task}: this run has {} tasks", self.tasks.len());
+        anyhow::ensure!(!self.shape.is_universal(), "the update record is written for SF-DQN networks");
         let active = task + 1;
         let weights = |vars: &VarMap| -> anyhow::Result<serde_json::Value> {
             let data = vars.data().lock().map_err(|_| anyhow::anyhow!("poisoned var map"))?;
@@ -553,12 +615,12 @@ impl Trainer {
         };
         let (loss, grad) = match self.fast.as_mut() {
             Some(f) => {
-                let loss = f.loss(&batch, active, self.cfg.gamma, None);
+                let loss = f.loss(&batch, active, self.cfg.gamma, Bootstrap::Greedy);
                 (f64::from(loss), named(f.gradient()))
             }
             None => anyhow::bail!("the update record is written by the fast update (backend = \"fast\")"),
         };
-        self.descend_fast(&batch, active, None, lr)?;
+        self.descend_fast(&batch, active, Bootstrap::Greedy, lr)?;
         self.sync_vars()?;
         let after = weights(&self.online)?;
         Ok(serde_json::json!({
@@ -594,7 +656,11 @@ impl Trainer {
 
     /// GPI over the policies learned so far (0..=i) on training task i.
     fn evaluate(&self, i: usize) -> anyhow::Result<f64> {
-        let policy = self.policy()?;
+        let mut policy = self.policy()?;
+        if self.shape.is_universal() {
+            // GPI over the training tasks so far, as the behaviour acts.
+            policy = policy.with_candidates(&self.tasks[..=i])?;
+        }
         let w12 = match &self.dqn_task {
             Some(w) => w.clone(),
             None => self.tasks[i].clone(),
@@ -860,7 +926,7 @@ mod tests {
                     if !fma {
                         f = f.without_fma();
                     }
-                    let got_loss = f.loss(&batch, active, c.cfg.gamma, None);
+                    let got_loss = f.loss(&batch, active, c.cfg.gamma, Bootstrap::Greedy);
                     assert!(
                         (got_loss - want_loss).abs() <= 1e-6 * want_loss.abs(),
                         "loss {got_loss} vs {want_loss}"
@@ -885,6 +951,95 @@ mod tests {
                 }
             }
             let _ = std::fs::remove_dir_all(dir);
+        }
+    }
+
+    fn usfa_trainer(backend: Backend, name: &str, p_train: f64) -> (Trainer, PathBuf) {
+        let cfg = TrainConfig {
+            target_sync: 100,
+            backend,
+            method: Method::Usfa,
+            usfa: Some(UsfaConfig { z_per_sample: 3, p_train, ..UsfaConfig::default() }),
+            ..TrainConfig::default()
+        };
+        let dir = std::env::temp_dir().join(format!("sf-usfa-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+        t.prefill_random(3000).unwrap();
+        (t, dir)
+    }
+
+    /// The universal network's fast loss and gradient against candle's autograd on one expanded
+    /// minibatch of the headline D_z (per-row z, each bootstrapped greedily for its own z), at
+    /// weights moved off their start and a target network off the online one.
+    #[test]
+    fn the_fast_usfa_gradient_equals_candles_autograd() {
+        let (mut c, dc) = usfa_trainer(Backend::Candle, "grad", 0.5);
+        assert_eq!((c.shape.inputs, c.shape.policies, c.shape.task_inputs), (18, 1, 12));
+        for _ in 0..150 {
+            c.update_once(0).unwrap();
+        }
+        let batch = c.replay.sample(c.cfg.batch, &mut c.rng);
+        let u = c.usfa.clone().unwrap();
+        let zs: Vec<Vec<f64>> =
+            (0..batch.action.len() * u.z_per_sample).map(|_| u.sample(&c.tasks, &mut c.rng)).collect();
+        let (rows, z) = usfa::expand(&batch, &zs);
+        let n = rows.action.len();
+        let next = Tensor::from_slice(&rows.next_obs, (n, 18), &Device::Cpu).unwrap();
+        let next_psi = c.target_net.forward(&next).unwrap().detach();
+        let wz = Tensor::from_vec(z.clone(), (n, 1, 1, 12), &Device::Cpu).unwrap();
+        let boot = bootstrap(&next_psi, &next_psi, &wz).unwrap();
+        let loss = c.candle_loss(&rows, &boot, 1).unwrap();
+        let grads = loss.backward().unwrap();
+        let want_loss = loss.to_scalar::<f32>().unwrap();
+        let data = c.online.data().lock().unwrap().clone();
+        for fma in [true, false] {
+            let mut fast = FastSf::from_vars(&c.shape, &c.tasks, &c.online, &c.target).unwrap();
+            if !fma {
+                fast = fast.without_fma();
+            }
+            let got_loss = fast.loss(&rows, 1, c.cfg.gamma, Bootstrap::PerRow(&z));
+            assert!((got_loss - want_loss).abs() <= 1e-6 * want_loss.abs(), "loss {got_loss} vs {want_loss}");
+            let (mut gmax, mut worst) = (0.0f32, 0.0f32);
+            for (name, g) in fast.gradient() {
+                let want: Vec<f32> =
+                    grads.get(data[&name].as_tensor()).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+                for (x, y) in g.iter().zip(&want) {
+                    gmax = gmax.max(y.abs());
+                    worst = worst.max((x - y).abs());
+                }
+            }
+            assert!(gmax > 0.0 && worst <= 1e-5 * gmax, "fma {fma}: |Δg| {worst} of {gmax}");
+        }
+        let _ = std::fs::remove_dir_all(dc);
+    }
+
+    /// 1000 fast updates against 1000 candle updates, target syncs every 100, with z drawn from
+    /// the training one-hots only: their greedy scores are exact copies of ψ̂ entries in both,
+    /// so the two runs take the same bootstrap actions and agree to rounding. (With the
+    /// continuous half of D_z a near-tie's argmax flips under rounding now and then and the two
+    /// trajectories part, as any chaotic training does: measured 8e-4 after 1000 updates. The
+    /// per-update math is what the gradient test above pins.)
+    #[test]
+    fn the_fast_usfa_update_follows_the_candle_update_for_1000_updates() {
+        let (mut c, dc) = usfa_trainer(Backend::Candle, "c", 1.0);
+        let (mut f, df) = usfa_trainer(Backend::Fast, "f", 1.0);
+        assert_eq!((c.backend(), f.backend()), ("candle", "fast"));
+        let mut loss_diff = 0.0f64;
+        for _ in 0..1000 {
+            let (lc, lf) = (c.update_once(0).unwrap(), f.update_once(0).unwrap());
+            loss_diff = loss_diff.max((lc - lf).abs() / lc.abs().max(1e-6));
+        }
+        f.sync_vars().unwrap();
+        let w = max_abs_diff(&c.online, &f.online).max(max_abs_diff(&c.target, &f.target));
+        let (fresh, dn) = usfa_trainer(Backend::Candle, "n", 1.0);
+        let moved = max_abs_diff(&c.online, &fresh.online);
+        eprintln!("usfa: max |Δθ| = {w:.3e} (moved {moved:.3}), max relative |Δloss| = {loss_diff:.3e}");
+        assert!(moved > 0.05, "1000 updates moved the weights by only {moved}");
+        assert!(w < 2e-5, "weights differ by {w} after 1000 updates");
+        assert!(loss_diff < 1e-5, "losses differ by {loss_diff} (relative)");
+        for d in [dc, df, dn] {
+            let _ = std::fs::remove_dir_all(d);
         }
     }
 
