@@ -211,6 +211,14 @@ pub fn check_model(model: &Model<'_>, w: &[i16], obs: &[i16], state: u32) {
             );
             (Input::State(s), Input::Observation(&obs_fit))
         }
+        Model::Universal(u) => {
+            obs_fit = fit(obs, u.inputs());
+            assert_eq!(
+                model.gpi(Input::Observation(&obs_fit[1..]), &task, &mut Scratch::<MAX_WIDTH>::new()),
+                Err(Error::InputLengthMismatch)
+            );
+            (Input::Observation(&obs_fit), Input::State(state))
+        }
         Model::Mlp(m) => {
             obs_fit = fit(obs, m.inputs());
             assert_eq!(
@@ -266,6 +274,9 @@ pub fn check_model(model: &Model<'_>, w: &[i16], obs: &[i16], state: u32) {
     match model {
         // Folding a tabular task changes nothing.
         Model::Tabular(_) => assert_eq!((decision_f, &qf), (decision, &q)),
+        // The universal kind's fold is the MLP's head fold (checked by tests/universal.rs
+        // against the one-policy MLP on [obs; z] bit for bit); here only the API contract.
+        Model::Universal(_) => {}
         Model::Mlp(m) => {
             if p * m.macs_per_decision() <= PSI_CHECK_BUDGET {
                 check_fold_bound(m, &obs_fit, &w, &q, &qf, &folded);

@@ -143,6 +143,18 @@ fn probe_blob(bytes: &[u8]) {
             }
             keep(out);
         }
+        Model::Universal(u) => {
+            keep((u.sources(), u.candidates(), u.actions(), u.features(), u.inputs()));
+            keep((u.source_w(black_box(0), black_box(0)), u.task_quant(black_box(0))));
+            keep((u.macs_per_decision(), u.macs_per_decision_folded(), u.folded_len()));
+            let mut out = [0i16; 64];
+            let n = black_box(out.len());
+            let mut scratch = Scratch::<256>::new();
+            if let (Some(out), Ok(task)) = (out.get_mut(..n), Task::new(words())) {
+                keep(u.psi(black_box(0), words(), black_box(0), &task, &mut scratch, out));
+            }
+            keep(out);
+        }
     }
 }
 

@@ -6,7 +6,7 @@
 //! |---|---|---|
 //! | 0 | 4 | magic `b"SFB1"` |
 //! | 4 | 2 | format version, `u16` (this crate reads [`FORMAT_VERSION`]) |
-//! | 6 | 1 | model kind: 0 = tabular int16, 1 = int8 MLP, 2 = MLP with int16 heads |
+//! | 6 | 1 | model kind: 0 = tabular int16, 1 = int8 MLP, 2 = MLP with int16 heads, 3 = universal |
 //! | 7 | 1 | reserved, must be 0 |
 //! | 8 | 4 | total blob length in bytes, `u32`, CRC included |
 //! | 12 | n − 16 | body: postcard-encoded metadata of the model kind, arrays borrowed in place |
@@ -39,6 +39,10 @@ pub enum ModelKind {
     /// The same MLP with int16 ψ-head weights (the trunk stays int8): the same body, with
     /// `head.weights` holding little-endian int16 in kernel order (`docs/BLOB_FORMAT.md`).
     Mlp16,
+    /// A universal network ψ(s, a, z) (USFA): int8 trunk on `[obs; z]` with the task columns
+    /// stored apart, one int8 ψ head, and the training task vectors as fixed GPI candidates
+    /// ([`crate::universal`]).
+    Universal,
 }
 
 impl ModelKind {
@@ -48,6 +52,7 @@ impl ModelKind {
             ModelKind::Tabular => 0,
             ModelKind::Mlp => 1,
             ModelKind::Mlp16 => 2,
+            ModelKind::Universal => 3,
         }
     }
 
@@ -57,6 +62,7 @@ impl ModelKind {
             0 => Ok(ModelKind::Tabular),
             1 => Ok(ModelKind::Mlp),
             2 => Ok(ModelKind::Mlp16),
+            3 => Ok(ModelKind::Universal),
             other => Err(Error::UnknownModelKind(other)),
         }
     }

@@ -8,6 +8,9 @@
 
 /// Maximum number of source policies `P`.
 pub const MAX_POLICIES: usize = 16;
+/// Maximum number of source task vectors J of a universal model: its J + 1 candidates index
+/// a [`crate::Decision`] as policies do.
+pub const MAX_SOURCES: usize = MAX_POLICIES - 1;
 /// Maximum number of discrete actions `A`.
 pub const MAX_ACTIONS: usize = 32;
 /// Maximum number of features `d`: the length of φ, ψ and w.

@@ -22,6 +22,8 @@ pub enum Dim {
     Width,
     /// The number of hidden layers of an MLP.
     Layers,
+    /// The number of source task vectors J of a universal model (its candidates are J + 1).
+    Sources,
 }
 
 /// An array of a blob's payload, named in [`Error::PayloadLengthMismatch`].
@@ -55,6 +57,16 @@ pub enum Array {
     HeadMultiplier,
     /// The requantization shifts of the output heads.
     HeadShift,
+    /// The per-feature multipliers of a universal model's task-input quantizer.
+    TaskMultiplier,
+    /// The per-feature shifts of a universal model's task-input quantizer.
+    TaskShift,
+    /// The per-feature zero points of a universal model's task-input quantizer.
+    TaskZeroPoint,
+    /// The int8 task columns of a universal model's first layer.
+    TaskWeights,
+    /// The source task vectors of a universal model.
+    SourceW,
 }
 
 /// Everything that can go wrong in `sf-infer`.

@@ -56,8 +56,9 @@ enum State {
     Empty,
     /// A tabular model's task: nothing to fold, the task is used as is.
     Plain,
-    /// An MLP task folded into `rows` rows of `cols` int16 weights.
-    Folded { rows: u16, cols: u16 },
+    /// An MLP task folded into `rows` rows of `cols` int16 weights, followed (universal kind)
+    /// by `offsets` int32 first-layer offsets, each stored as two int16 halves.
+    Folded { rows: u16, cols: u16, offsets: u16 },
 }
 
 /// A task prepared for fast decisions, in a buffer sized at compile time.
@@ -130,9 +131,58 @@ impl<const V: usize, const R: usize> FoldedTask<V, R> {
 
     /// Checks that `rows × cols` fit, before anything is written.
     pub(crate) fn check_capacity(rows: usize, cols: usize) -> Result<()> {
-        match rows.checked_mul(cols) {
-            Some(n) if rows <= R && n <= V && cols <= usize::from(u16::MAX) => Ok(()),
+        Self::check_capacity_with(rows, cols, 0)
+    }
+
+    /// Checks that `rows × cols` weights and `offsets` int32 offsets (two int16 each) fit.
+    pub(crate) fn check_capacity_with(rows: usize, cols: usize, offsets: usize) -> Result<()> {
+        let n = rows.checked_mul(cols).and_then(|n| n.checked_add(offsets.checked_mul(2)?));
+        match n {
+            Some(n)
+                if rows <= R
+                    && n <= V
+                    && cols <= usize::from(u16::MAX)
+                    && offsets <= usize::from(u16::MAX) =>
+            {
+                Ok(())
+            }
             _ => Err(Error::FoldBufferTooSmall),
+        }
+    }
+
+    /// [`FoldedTask::fold_rows`], then `offsets` int32 values `offset(i)` stored after the rows
+    /// (the universal kind's per-candidate first-layer offsets). The caller has checked the
+    /// capacity with [`FoldedTask::check_capacity_with`].
+    pub(crate) fn fold_rows_with_offsets<'a>(
+        &mut self,
+        task: &Task,
+        (rows, cols): (usize, usize),
+        heads: impl Fn(usize) -> Result<Dense<'a>>,
+        offsets: usize,
+        mut offset: impl FnMut(&mut [i16]),
+    ) -> Result<()> {
+        Self::check_capacity_with(rows, cols, offsets)?;
+        self.state = State::Empty;
+        let start = rows * cols;
+        let dst = self.v.0.get_mut(start..start + 2 * offsets).ok_or(Error::FoldBufferTooSmall)?;
+        offset(dst);
+        self.fold_rows(task, rows, cols, heads)?;
+        if let State::Folded { rows, cols, .. } = self.state {
+            // offsets ≤ u16::MAX was checked.
+            self.state = State::Folded { rows, cols, offsets: offsets as u16 };
+        }
+        Ok(())
+    }
+
+    /// The int32 offset `i` stored after the rows by [`FoldedTask::fold_rows_with_offsets`], or
+    /// 0 out of range (the caller has checked the shape with [`FoldedTask::check_shape`]).
+    #[inline]
+    pub(crate) fn offset(&self, i: usize) -> i32 {
+        let State::Folded { rows, cols, .. } = self.state else { return 0 };
+        let at = usize::from(rows) * usize::from(cols) + 2 * i;
+        match self.v.0.get(at..at + 2) {
+            Some(&[lo, hi]) => join_i32(lo, hi),
+            _ => 0,
         }
     }
 
@@ -157,7 +207,8 @@ impl<const V: usize, const R: usize> FoldedTask<V, R> {
         }
         self.task = *task;
         // rows ≤ R and cols ≤ u16::MAX were checked; R ≤ MAX_POLICIES·MAX_ACTIONS in practice.
-        self.state = State::Folded { rows: rows.min(usize::from(u16::MAX)) as u16, cols: cols as u16 };
+        self.state =
+            State::Folded { rows: rows.min(usize::from(u16::MAX)) as u16, cols: cols as u16, offsets: 0 };
         Ok(())
     }
 
@@ -171,10 +222,18 @@ impl<const V: usize, const R: usize> FoldedTask<V, R> {
         Ok((v, c, e))
     }
 
-    /// Checks that the buffer holds a task folded for a model of `rows × cols`.
+    /// Checks that the buffer holds a task folded for a model of `rows × cols` (with no
+    /// offsets: an MLP's).
     pub(crate) fn check(&self, rows: usize, cols: usize) -> Result<()> {
+        self.check_shape(rows, cols, 0)
+    }
+
+    /// Checks that the buffer holds a task folded for `rows × cols` rows and `offsets` offsets.
+    pub(crate) fn check_shape(&self, rows: usize, cols: usize, offsets: usize) -> Result<()> {
         match self.state {
-            State::Folded { rows: fr, cols: fc } if usize::from(fr) == rows && usize::from(fc) == cols => {
+            State::Folded { rows: fr, cols: fc, offsets: fo }
+                if usize::from(fr) == rows && usize::from(fc) == cols && usize::from(fo) == offsets =>
+            {
                 Ok(())
             }
             State::Empty => Err(Error::NoTask),
@@ -192,9 +251,21 @@ impl<const V: usize, const R: usize> FoldedTask<V, R> {
         rows: usize,
         cols: usize,
         xt: &[i16],
+        f: impl FnMut(usize, i64),
+    ) -> Result<()> {
+        self.for_each_q_shaped(first, n, (rows, cols, 0), xt, f)
+    }
+
+    /// [`FoldedTask::for_each_q`] for a buffer of `rows × cols` rows and `offsets` offsets.
+    pub(crate) fn for_each_q_shaped(
+        &self,
+        first: usize,
+        n: usize,
+        (rows, cols, offsets): (usize, usize, usize),
+        xt: &[i16],
         mut f: impl FnMut(usize, i64),
     ) -> Result<()> {
-        self.check(rows, cols)?;
+        self.check_shape(rows, cols, offsets)?;
         let end = first.checked_add(n).filter(|&e| e <= rows).ok_or(Error::FoldMismatch)?;
         let v = self.v.0.get(first * cols..end * cols).ok_or(Error::FoldMismatch)?;
         let bias = self.bias.get(first..end).ok_or(Error::FoldMismatch)?;
@@ -225,6 +296,18 @@ impl<const V: usize, const R: usize> Default for FoldedTask<V, R> {
     fn default() -> Self {
         Self::new()
     }
+}
+
+/// Splits an int32 into the (low, high) int16 halves a [`FoldedTask`] stores it as.
+#[inline]
+pub(crate) fn split_i32(x: i32) -> (i16, i16) {
+    (x as i16, (x >> 16) as i16)
+}
+
+/// The int32 of [`split_i32`]'s halves.
+#[inline]
+fn join_i32(lo: i16, hi: i16) -> i32 {
+    (i32::from(hi) << 16) | i32::from(lo as u16)
 }
 
 /// Folds one (policy, action) block of d head rows with `w` into `v`, returning `(c, E)`.
@@ -510,6 +593,14 @@ mod tests {
         }
         assert!(max_diff <= 1, "v differs by {max_diff} LSB (wide {wide})");
         assert!(fast_runs > 300, "the fast path ran {fast_runs} of 400 times (wide {wide})");
+    }
+
+    #[test]
+    fn int32_halves_round_trip() {
+        for x in [0, 1, -1, 65535, 65536, -65536, i32::MAX, i32::MIN, 388_620, -388_620] {
+            let (lo, hi) = split_i32(x);
+            assert_eq!(join_i32(lo, hi), x);
+        }
     }
 
     #[test]

@@ -38,7 +38,7 @@
 //!   error bound.
 //! - `kernel` (private): the dot-product kernels of every layer, portable and, on `thumbv7em`,
 //!   `SXTB16`/`SMLAD` assembly, and the activation layout they share.
-//! - [`tabular`], [`mlp`]: the two model kinds; [`model`] puts them behind one API.
+//! - [`tabular`], [`mlp`], [`universal`]: the model kinds; [`model`] puts them behind one API.
 //! - [`task`]: w in fixed point. [`gpi`]: the decision and its tie-break.
 //! - [`scratch`]: the only working memory, sized by a const generic.
 //! - [`capacity`]: the largest dims this build accepts.
@@ -97,6 +97,7 @@ pub mod peer_access;
 pub mod scratch;
 pub mod tabular;
 pub mod task;
+pub mod universal;
 pub mod wire;
 
 #[cfg(feature = "std")]

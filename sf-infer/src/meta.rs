@@ -33,6 +33,40 @@ pub(crate) struct DenseMeta<'a> {
     pub shift: &'a [u8],
 }
 
+/// Body of a universal blob ([`crate::universal`]): one network ψ(s, a, z) on `[obs; z]`, its
+/// first layer split into the observation columns (in `trunk`) and the task columns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub(crate) struct UniversalMeta<'a> {
+    pub actions: u16,
+    pub features: u16,
+    pub inputs: u16,
+    /// J, the training task vectors stored as fixed candidates.
+    pub sources: u16,
+    pub obs_frac_bits: u8,
+    pub psi_frac_bits: u8,
+    pub w_frac_bits: u8,
+    /// u16 LE, one per hidden layer (at least one).
+    pub hidden_widths: &'a [u8],
+    pub input_multiplier: &'a [u8],
+    pub input_shift: &'a [u8],
+    pub input_zero_point: &'a [u8],
+    /// int32 LE Q31 multipliers of the task-input quantizer, one per feature.
+    pub task_multiplier: &'a [u8],
+    /// int8 shifts of the task-input quantizer, one per feature.
+    pub task_shift: &'a [u8],
+    /// int8 zero points of the quantized task input, one per feature.
+    pub task_zero_point: &'a [u8],
+    pub hidden_zero_point: &'a [u8],
+    /// The hidden layers; the first one's weights hold the observation columns only.
+    pub trunk: DenseMeta<'a>,
+    /// int8, `h_0 × d` row-major: the first layer's task columns.
+    pub task_weights: &'a [u8],
+    /// The one ψ head, `A·d` rows, row `a·d + k`.
+    pub head: DenseMeta<'a>,
+    /// int16 LE, `J × d`: the source task vectors in the w format.
+    pub source_w: &'a [u8],
+}
+
 /// Body of an MLP blob.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub(crate) struct MlpMeta<'a> {

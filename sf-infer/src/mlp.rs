@@ -107,7 +107,11 @@ pub struct MlpModel<'a> {
 impl<'a> MlpModel<'a> {
     /// Parses and validates an MLP body whose head weights are `head_bits` wide.
     pub(crate) fn parse(body: &'a [u8], head_bits: HeadBits) -> Result<MlpModel<'a>> {
-        let m: MlpMeta<'a> = decode_body(body)?;
+        Self::from_meta(decode_body(body)?, head_bits)
+    }
+
+    /// Validates decoded MLP metadata (the universal kind's trunk and head reuse it).
+    pub(crate) fn from_meta(m: MlpMeta<'a>, head_bits: HeadBits) -> Result<MlpModel<'a>> {
         let policies = checked_dim(m.policies.into(), MAX_POLICIES, Dim::Policies)?;
         let actions = checked_dim(m.actions.into(), MAX_ACTIONS, Dim::Actions)?;
         let features = checked_dim(m.features.into(), MAX_FEATURES, Dim::Features)?;
@@ -294,7 +298,7 @@ impl<'a> MlpModel<'a> {
     }
 
     /// (rows, weights) of one trunk.
-    fn trunk_size(&self) -> (usize, usize) {
+    pub(crate) fn trunk_size(&self) -> (usize, usize) {
         self.layer_shapes().fold((0, 0), |(r, w), (cols, rows)| (r + rows, w + rows * cols))
     }
 
@@ -309,7 +313,7 @@ impl<'a> MlpModel<'a> {
     }
 
     /// The width of the head's input: the last hidden layer, or the inputs if there is none.
-    fn head_inputs(&self) -> usize {
+    pub(crate) fn head_inputs(&self) -> usize {
         self.hidden_widths().last().unwrap_or(self.inputs)
     }
 
@@ -319,6 +323,20 @@ impl<'a> MlpModel<'a> {
         &self,
         trunk: usize,
         obs: &[i16],
+        scratch: &'s mut Scratch<W>,
+    ) -> Result<&'s [i16]> {
+        self.trunk_forward_offset::<W, false>(trunk, obs, |_| 0, scratch)
+    }
+
+    /// [`MlpModel::trunk_forward`] with `offset(r)` added to row r's accumulator of the first
+    /// hidden layer when `OFFSET` (the universal kind's folded task columns,
+    /// [`crate::universal`]). `OFFSET` is a constant so the MLP's own trunk compiles to the
+    /// loop it had before.
+    pub(crate) fn trunk_forward_offset<'s, const W: usize, const OFFSET: bool>(
+        &self,
+        trunk: usize,
+        obs: &[i16],
+        offset: impl Fn(usize) -> i32,
         scratch: &'s mut Scratch<W>,
     ) -> Result<&'s [i16]> {
         if obs.len() != self.inputs {
@@ -355,7 +373,11 @@ impl<'a> MlpModel<'a> {
             let x_centred = xt.get_mut(..len).ok_or(Error::ScratchTooSmall)?;
             kernel::center(x, zp, x_centred);
             let y = dst.get_mut(..rows).ok_or(Error::ScratchTooSmall)?;
-            dense.forward_relu(x_centred, zp_out, y);
+            if OFFSET && layer == 0 {
+                dense.forward_relu_offset(x_centred, zp_out, y, &offset);
+            } else {
+                dense.forward_relu(x_centred, zp_out, y);
+            }
             core::mem::swap(&mut src, &mut dst);
             row += rows;
             weight += rows * cols;
@@ -387,7 +409,7 @@ impl<'a> MlpModel<'a> {
     }
 
     /// The d ψ rows of head block `block = policy·A + action`.
-    fn head_block(&self, block: usize) -> Result<Dense<'a>> {
+    pub(crate) fn head_block(&self, block: usize) -> Result<Dense<'a>> {
         let start = block * self.features;
         let h = &self.head;
         Dense {
@@ -429,7 +451,7 @@ impl<'a> MlpModel<'a> {
         }
     }
 
-    fn task_weights<'t>(&self, task: &'t Task) -> Result<&'t [i16]> {
+    pub(crate) fn task_weights<'t>(&self, task: &'t Task) -> Result<&'t [i16]> {
         if task.len() != self.features {
             return Err(Error::TaskLengthMismatch);
         }
@@ -572,7 +594,7 @@ impl<'a> MlpModel<'a> {
 }
 
 /// Every multiplier in `[2^30, 2^31)` and every shift in `SHIFT_MIN..=SHIFT_MAX`.
-fn check_requant(multiplier: &[u8], shift: &[u8]) -> Result<()> {
+pub(crate) fn check_requant(multiplier: &[u8], shift: &[u8]) -> Result<()> {
     let bad_m = multiplier.chunks_exact(4).any(|m| le_i32(m) < MULTIPLIER_MIN);
     let bad_s = shift.iter().any(|&s| !(SHIFT_MIN..=SHIFT_MAX).contains(&(s as i8)));
     if bad_m || bad_s {

@@ -8,6 +8,7 @@ use crate::mlp::{HeadBits, MlpModel};
 use crate::scratch::Scratch;
 use crate::tabular::TabularModel;
 use crate::task::Task;
+use crate::universal::UniversalModel;
 
 /// What a model decides on: a state index for tabular models, an observation for MLPs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -30,6 +31,8 @@ pub enum Model<'a> {
     Tabular(TabularModel<'a>),
     /// A quantized MLP.
     Mlp(MlpModel<'a>),
+    /// A universal network ψ(s, a, z) with GPI over `{w} ∪ {w_j}` ([`crate::universal`]).
+    Universal(UniversalModel<'a>),
 }
 
 impl<'a> Model<'a> {
@@ -48,6 +51,7 @@ impl<'a> Model<'a> {
                 let bits = if kind == ModelKind::Mlp16 { HeadBits::Sixteen } else { HeadBits::Eight };
                 MlpModel::parse(view.body(), bits).map(Model::Mlp)
             }
+            ModelKind::Universal => UniversalModel::parse(view.body()).map(Model::Universal),
         }
     }
 
@@ -56,14 +60,17 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(_) => ModelKind::Tabular,
             Model::Mlp(m) => m.kind(),
+            Model::Universal(_) => ModelKind::Universal,
         }
     }
 
-    /// Number of source policies P.
+    /// Number of source policies P; for a universal model, its GPI candidates `J + 1`, which
+    /// index a [`Decision`]'s `policy` the same way.
     pub fn policies(&self) -> usize {
         match self {
             Model::Tabular(m) => m.policies(),
             Model::Mlp(m) => m.policies(),
+            Model::Universal(m) => m.candidates(),
         }
     }
 
@@ -72,6 +79,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(m) => m.actions(),
             Model::Mlp(m) => m.actions(),
+            Model::Universal(m) => m.actions(),
         }
     }
 
@@ -80,6 +88,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(m) => m.features(),
             Model::Mlp(m) => m.features(),
+            Model::Universal(m) => m.features(),
         }
     }
 
@@ -88,6 +97,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(m) => m.psi_frac_bits(),
             Model::Mlp(m) => m.psi_frac_bits(),
+            Model::Universal(m) => m.mlp().psi_frac_bits(),
         }
     }
 
@@ -96,6 +106,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(m) => m.w_frac_bits(),
             Model::Mlp(m) => m.w_frac_bits(),
+            Model::Universal(m) => m.mlp().w_frac_bits(),
         }
     }
 
@@ -109,6 +120,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(_) => None,
             Model::Mlp(m) => Some(m.obs_frac_bits()),
+            Model::Universal(m) => Some(m.mlp().obs_frac_bits()),
         }
     }
 
@@ -118,6 +130,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(_) => 0,
             Model::Mlp(m) => m.scratch_width(),
+            Model::Universal(m) => m.mlp().scratch_width(),
         }
     }
 
@@ -126,6 +139,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(m) => m.policies() * m.actions() * m.features(),
             Model::Mlp(m) => m.macs_per_decision(),
+            Model::Universal(m) => m.macs_per_decision(),
         }
     }
 
@@ -135,6 +149,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(_) => self.macs_per_decision(),
             Model::Mlp(m) => m.macs_per_decision_folded(),
+            Model::Universal(m) => m.macs_per_decision_folded(),
         }
     }
 
@@ -144,6 +159,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(_) => (0, 0),
             Model::Mlp(m) => m.folded_len(),
+            Model::Universal(m) => m.folded_len(),
         }
     }
 
@@ -167,6 +183,7 @@ impl<'a> Model<'a> {
                 Ok(())
             }
             Model::Mlp(m) => m.fold(task, out),
+            Model::Universal(m) => m.fold(task, out),
         }
     }
 
@@ -182,6 +199,9 @@ impl<'a> Model<'a> {
         match (self, input) {
             (Model::Tabular(m), Input::State(s)) => m.q_values(policy, s as usize, folded.plain()?, out),
             (Model::Mlp(m), Input::Observation(obs)) => m.q_values_folded(policy, obs, folded, scratch, out),
+            (Model::Universal(m), Input::Observation(obs)) => {
+                m.q_values_folded(policy, obs, folded, scratch, out)
+            }
             _ => Err(Error::WrongInputKind),
         }
     }
@@ -200,6 +220,7 @@ impl<'a> Model<'a> {
         match (self, input) {
             (Model::Tabular(m), Input::State(s)) => m.gpi(s as usize, folded.plain()?),
             (Model::Mlp(m), Input::Observation(obs)) => m.gpi_folded(obs, folded, scratch),
+            (Model::Universal(m), Input::Observation(obs)) => m.gpi_folded(obs, folded, scratch),
             _ => Err(Error::WrongInputKind),
         }
     }
@@ -225,6 +246,7 @@ impl<'a> Model<'a> {
         match (self, input) {
             (Model::Tabular(m), Input::State(s)) => m.q_values(policy, s as usize, task, out),
             (Model::Mlp(m), Input::Observation(obs)) => m.q_values(policy, obs, task, scratch, out),
+            (Model::Universal(m), Input::Observation(obs)) => m.q_values(policy, obs, task, scratch, out),
             _ => Err(Error::WrongInputKind),
         }
     }
@@ -242,6 +264,7 @@ impl<'a> Model<'a> {
         match (self, input) {
             (Model::Tabular(m), Input::State(s)) => m.gpi(s as usize, task),
             (Model::Mlp(m), Input::Observation(obs)) => m.gpi(obs, task, scratch),
+            (Model::Universal(m), Input::Observation(obs)) => m.gpi(obs, task, scratch),
             _ => Err(Error::WrongInputKind),
         }
     }

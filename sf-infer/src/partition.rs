@@ -152,6 +152,7 @@ pub fn check_fits(model: &Model<'_>, buffers: &Buffers) -> Result<()> {
     }
     let inputs = match model {
         Model::Mlp(m) => m.inputs(),
+        Model::Universal(m) => m.inputs(),
         Model::Tabular(_) => 1,
     };
     if request_frame_len(inputs, model.features()) > buffers.frame.min(MAX_FRAME) {

@@ -95,23 +95,19 @@ fn fill(bytes: &[u8], r: &mut FileReport) {
         Model::Tabular(m) => {
             dims["states"] = json!(m.states());
         }
-        Model::Mlp(m) => {
-            dims["inputs"] = json!(m.inputs());
-            dims["hidden"] = json!(m.hidden_widths().collect::<Vec<_>>());
-            dims["layout"] = json!(format!("{:?}", m.layout()).to_lowercase());
-            quant["obs_frac_bits"] = json!(m.obs_frac_bits());
-            quant["head_weight_bits"] = json!(8 * m.head_bits().bytes());
-            quant["inputs"] = (0..m.inputs())
-                .filter_map(|i| m.input_quant(i))
-                .map(|q| {
-                    let real = sf_infer::quantize::multiplier_value(q.multiplier, q.shift);
-                    json!({ "multiplier": q.multiplier, "shift": q.shift, "zero_point": q.zero_point, "scale": real })
-                })
-                .collect();
-            let layers = m.hidden_widths().count();
-            quant["hidden_zero_points"] = (0..m.trunks())
-                .map(|t| (0..layers).filter_map(|l| m.hidden_zero_point(t, l)).collect::<Vec<_>>())
-                .collect();
+        Model::Mlp(m) => mlp_fields(m, &mut dims, &mut quant),
+        Model::Universal(u) => {
+            mlp_fields(u.mlp(), &mut dims, &mut quant);
+            dims["sources"] = json!(u.sources());
+            dims["task_inputs"] = json!(u.features());
+            quant["task_inputs"] =
+                (0..u.features()).filter_map(|k| u.task_quant(k)).map(quant_json).collect();
+            d.insert(
+                "sources".into(),
+                json!((0..u.sources())
+                    .map(|j| (0..u.features()).filter_map(|k| u.source_w(j, k)).collect::<Vec<_>>())
+                    .collect::<Vec<_>>()),
+            );
         }
     }
     let (v, rows) = model.folded_len();
@@ -132,6 +128,26 @@ fn fill(bytes: &[u8], r: &mut FileReport) {
         "macs_per_decision".into(),
         json!({ "unfolded": model.macs_per_decision(), "folded": model.macs_per_decision_folded() }),
     );
+}
+
+/// The dims and quantization of an MLP (or of a universal model's trunk and head).
+fn mlp_fields(m: &sf_infer::mlp::MlpModel<'_>, dims: &mut Value, quant: &mut Value) {
+    dims["inputs"] = json!(m.inputs());
+    dims["hidden"] = json!(m.hidden_widths().collect::<Vec<_>>());
+    dims["layout"] = json!(format!("{:?}", m.layout()).to_lowercase());
+    quant["obs_frac_bits"] = json!(m.obs_frac_bits());
+    quant["head_weight_bits"] = json!(8 * m.head_bits().bytes());
+    quant["inputs"] = (0..m.inputs()).filter_map(|i| m.input_quant(i)).map(quant_json).collect();
+    let layers = m.hidden_widths().count();
+    quant["hidden_zero_points"] = (0..m.trunks())
+        .map(|t| (0..layers).filter_map(|l| m.hidden_zero_point(t, l)).collect::<Vec<_>>())
+        .collect();
+}
+
+/// One input quantizer as JSON, with its real scale.
+fn quant_json(q: sf_infer::mlp::InputQuant) -> Value {
+    let real = sf_infer::quantize::multiplier_value(q.multiplier, q.shift);
+    json!({ "multiplier": q.multiplier, "shift": q.shift, "zero_point": q.zero_point, "scale": real })
 }
 
 /// Human-readable lines for one report: what the blob is, then one labelled line per aspect.
@@ -180,6 +196,15 @@ pub fn render(r: &FileReport) -> String {
             get(x, "actions"),
             get(x, "features")
         );
+        if x.get("sources").is_some() {
+            t = format!(
+                "one universal network ψ(s, a, z): GPI over {} candidates (w and {} source tasks) × {} actions × {} features",
+                get(x, "policies"),
+                get(x, "sources"),
+                get(x, "actions"),
+                get(x, "features")
+            );
+        }
         if x.get("states").is_some() {
             t += &format!(", {} states", get(x, "states"));
         }
@@ -189,8 +214,9 @@ pub fn render(r: &FileReport) -> String {
                 .and_then(Value::as_array)
                 .map(|h| h.iter().map(num).collect())
                 .unwrap_or_default();
+            let task = x.get("task_inputs").map(|n| format!(" + {} task", num(n))).unwrap_or_default();
             t += &format!(
-                "; {} inputs, hidden {}, {} trunk",
+                "; {} inputs{task}, hidden {}, {} trunk",
                 get(x, "inputs"),
                 hidden.join("-"),
                 x.get("layout").and_then(Value::as_str).unwrap_or("?")

@@ -245,6 +245,7 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
 fn model_inputs(model: &Model<'_>) -> usize {
     match model {
         Model::Mlp(m) => m.inputs(),
+        Model::Universal(m) => m.inputs(),
         Model::Tabular(_) => 0,
     }
 }
