@@ -113,6 +113,7 @@ fn ready(m: &Model<'_>, blob: &[u8]) -> DeviceMsg {
     };
     let inputs = match m {
         Model::Mlp(mlp) => mlp.inputs(),
+        Model::Universal(u) => u.inputs(),
         Model::Tabular(_) => 0,
     };
     DeviceMsg::Ready {
@@ -169,7 +170,7 @@ fn handle<P: Platform>(
                     [s] => Input::State(u32::from(*s as u16)),
                     _ => return Err((seq, Error::InputLengthMismatch)),
                 },
-                Model::Mlp(_) => Input::Observation(&obs),
+                Model::Mlp(_) | Model::Universal(_) => Input::Observation(&obs),
             };
             // Feature `f32-baseline`: every decision, in either mode, is the f32 network's.
             #[cfg(feature = "f32-baseline")]

@@ -176,34 +176,27 @@ impl<'a> Dense<'a> {
     /// clamp (see [`crate::fixed::requantize_i8`]). On the Cortex-M4 each block's
     /// requantization runs as assembly ([`kernel::requantize_relu`]), the same arithmetic.
     /// Hidden layers are int8 in every blob kind.
+    ///
+    /// With `offset`, `offset(r)` is added to row r's accumulator before the bias: the
+    /// universal kind's first layer, whose task columns are folded into per-row int32 offsets
+    /// ([`crate::universal`]). Exact: `|offset| ≤ 32·128·255`, far inside the int32 bound of
+    /// [`crate::fixed::BIAS_LIMIT`]. A `dyn` closure rather than a type parameter, so one copy
+    /// of the layer serves both kinds (flash on the Cortex-M0); it costs one branch per three
+    /// rows when absent.
     #[inline]
-    pub fn forward_relu(&self, xt: &[i16], zp_out: i8, y: &mut [i8]) {
-        self.for_each_block::<false>(xt, |r, acc, bias, mult, shift| {
-            let Some(y) = y.get_mut(r..r + acc.len()) else { return };
-            if kernel::requantize_relu(acc, bias, mult, shift, zp_out, y) {
-                return;
-            }
-            for ((((o, &a), b), m), &s) in
-                y.iter_mut().zip(acc).zip(bias.chunks_exact(4)).zip(mult.chunks_exact(4)).zip(shift)
-            {
-                *o = requantize_i8(a.saturating_add(le_i32(b)), le_i32(m), s as i8, zp_out, zp_out);
-            }
-        });
-    }
-
-    /// [`Dense::forward_relu`] with `offset(r)` added to row r's accumulator before the bias:
-    /// the universal kind's first layer, whose task columns are folded into per-row int32
-    /// offsets ([`crate::universal`]). Exact: `|offset| ≤ 32·128·255`, far inside the int32
-    /// bound of [`crate::fixed::BIAS_LIMIT`].
-    #[inline]
-    pub fn forward_relu_offset(&self, xt: &[i16], zp_out: i8, y: &mut [i8], offset: impl Fn(usize) -> i32) {
+    pub fn forward_relu(&self, xt: &[i16], zp_out: i8, y: &mut [i8], offset: Option<&dyn Fn(usize) -> i32>) {
         self.for_each_block::<false>(xt, |r, acc, bias, mult, shift| {
             let Some(y) = y.get_mut(r..r + acc.len()) else { return };
             let mut shifted = [0i32; kernel::ROWS];
-            for (j, (s, &a)) in shifted.iter_mut().zip(acc).enumerate() {
-                *s = a.wrapping_add(offset(r + j));
-            }
-            let acc = shifted.get(..acc.len()).unwrap_or(&[]);
+            let acc: &[i32] = match offset {
+                Some(offset) => {
+                    for (j, (s, &a)) in shifted.iter_mut().zip(acc).enumerate() {
+                        *s = a.wrapping_add(offset(r + j));
+                    }
+                    shifted.get(..acc.len()).unwrap_or(&[])
+                }
+                None => acc,
+            };
             if kernel::requantize_relu(acc, bias, mult, shift, zp_out, y) {
                 return;
             }

@@ -325,18 +325,17 @@ impl<'a> MlpModel<'a> {
         obs: &[i16],
         scratch: &'s mut Scratch<W>,
     ) -> Result<&'s [i16]> {
-        self.trunk_forward_offset::<W, false>(trunk, obs, |_| 0, scratch)
+        self.trunk_forward_offset(trunk, obs, None, scratch)
     }
 
     /// [`MlpModel::trunk_forward`] with `offset(r)` added to row r's accumulator of the first
-    /// hidden layer when `OFFSET` (the universal kind's folded task columns,
-    /// [`crate::universal`]). `OFFSET` is a constant so the MLP's own trunk compiles to the
-    /// loop it had before.
-    pub(crate) fn trunk_forward_offset<'s, const W: usize, const OFFSET: bool>(
+    /// hidden layer (the universal kind's folded task columns, [`crate::universal`]); one copy
+    /// for both kinds ([`Dense::forward_relu`]).
+    pub(crate) fn trunk_forward_offset<'s, const W: usize>(
         &self,
         trunk: usize,
         obs: &[i16],
-        offset: impl Fn(usize) -> i32,
+        offset: Option<&dyn Fn(usize) -> i32>,
         scratch: &'s mut Scratch<W>,
     ) -> Result<&'s [i16]> {
         if obs.len() != self.inputs {
@@ -373,11 +372,7 @@ impl<'a> MlpModel<'a> {
             let x_centred = xt.get_mut(..len).ok_or(Error::ScratchTooSmall)?;
             kernel::center(x, zp, x_centred);
             let y = dst.get_mut(..rows).ok_or(Error::ScratchTooSmall)?;
-            if OFFSET && layer == 0 {
-                dense.forward_relu_offset(x_centred, zp_out, y, &offset);
-            } else {
-                dense.forward_relu(x_centred, zp_out, y);
-            }
+            dense.forward_relu(x_centred, zp_out, y, if layer == 0 { offset } else { None });
             core::mem::swap(&mut src, &mut dst);
             row += rows;
             weight += rows * cols;

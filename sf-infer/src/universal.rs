@@ -255,8 +255,7 @@ impl<'a> UniversalModel<'a> {
         let mut best = Best::new();
         let mut base = 0;
         for c in 0..self.candidates() {
-            let xt =
-                self.mlp.trunk_forward_offset::<W, true>(0, obs, |r| folded.offset(base + r), scratch)?;
+            let xt = self.mlp.trunk_forward_offset(0, obs, Some(&|r| folded.offset(base + r)), scratch)?;
             folded.for_each_q_shaped(0, shape.0, shape, xt, |a, q| best.offer(c as u8, a as u8, q))?;
             base += self.first_width();
         }
@@ -279,7 +278,7 @@ impl<'a> UniversalModel<'a> {
         folded.check_shape(shape.0, shape.1, shape.2)?;
         let out = out.get_mut(..self.actions()).ok_or(Error::OutputTooShort)?;
         let base = candidate * self.first_width();
-        let xt = self.mlp.trunk_forward_offset::<W, true>(0, obs, |r| folded.offset(base + r), scratch)?;
+        let xt = self.mlp.trunk_forward_offset(0, obs, Some(&|r| folded.offset(base + r)), scratch)?;
         let mut q = out.iter_mut();
         folded.for_each_q_shaped(0, shape.0, shape, xt, |_, value| {
             if let Some(q) = q.next() {
@@ -297,7 +296,7 @@ impl<'a> UniversalModel<'a> {
         scratch: &'s mut Scratch<W>,
     ) -> Result<&'s [i16]> {
         let zt = self.centred_z(c, w);
-        self.mlp.trunk_forward_offset::<W, true>(0, obs, |r| self.task_offset(r, &zt), scratch)
+        self.mlp.trunk_forward_offset(0, obs, Some(&|r| self.task_offset(r, &zt)), scratch)
     }
 
     /// `ψ(obs, action, z_c)` as raw int16 values into `out[..d]`; `task` supplies z_0 = w.
