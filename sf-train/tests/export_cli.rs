@@ -56,6 +56,27 @@ fn inspect_reports_every_file_and_fails_on_any_invalid_one() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The universal blob: its kind, candidates and the cost per decision of GPI over 5 candidates.
+#[test]
+fn inspect_reports_the_universal_blob() {
+    let (ok, v) = inspect_json(&[repo("models/reacher-usfa.sfb")]);
+    assert!(ok);
+    let f = &v["files"][0];
+    assert_eq!(f["kind"], "universal");
+    assert_eq!(f["dims"]["policies"], 5, "GPI candidates: w and the 4 training tasks");
+    assert_eq!(f["dims"]["sources"], 4);
+    assert_eq!(f["dims"]["inputs"], 6);
+    assert_eq!(f["dims"]["task_inputs"], 12);
+    // Per candidate: folded, the 6-input trunk (64·6 + 64·64) and 9 folded rows of 64; unfolded,
+    // also the 12 task columns (64·12), the head (108·64) and ψ·w (108).
+    assert_eq!(f["macs_per_decision"]["folded"], 5 * (64 * 6 + 64 * 64 + 9 * 64));
+    assert_eq!(f["macs_per_decision"]["unfolded"], 5 * (64 * 12 + 64 * 6 + 64 * 64 + 108 * 64 + 108));
+    let folded = sf_infer::fold::folded_task_bytes(9 * 64 + 2 * 5 * 64, 9);
+    assert_eq!(f["ram_bytes"]["folded_task"], folded);
+    assert_eq!(f["ram_bytes"]["scratch"], 2 * 64 + 2 * 64);
+    assert_eq!(f["sources"].as_array().unwrap().len(), 4);
+}
+
 #[test]
 fn export_json_report_has_the_documented_fields() {
     let dir = std::env::temp_dir().join(format!("sf-export-{}", std::process::id()));

@@ -3,6 +3,9 @@
 //! - `models/reacher.sfb`, `models/reacher.golden.json`:
 //!   `sf-train reacher export --run models/reacher-ckpt --out models/reacher.sfb --golden models/reacher.golden.json`
 //!   (defaults: `--calib 4096 --seed 0 --w-frac-bits 12 --golden-obs 32`)
+//! - `models/reacher-usfa.sfb`, `models/reacher-usfa.golden.json` (the universal kind):
+//!   `sf-train reacher export --run models/usfa-ckpt --out models/reacher-usfa.sfb --golden models/reacher-usfa.golden.json`
+//!   (the same defaults)
 //! - `models/seed-example.sfb`: `sf-train tabular export --mdp examples/seed.json --out models/seed-example.sfb`
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
 
@@ -28,11 +31,35 @@ fn reacher_blob_and_golden_vectors_rebuild_bit_identically() {
 }
 
 #[test]
-fn golden_vectors_match_sf_infer_on_this_host() {
-    // Independent of the trainer: only the committed blob, the stored inputs and sf-infer.
-    let blob = std::fs::read(repo("models/reacher.sfb")).unwrap();
+fn usfa_blob_and_golden_vectors_rebuild_bit_identically() {
+    let e = export_checkpoint(&repo("models/usfa-ckpt"), &ExportOptions::default()).unwrap();
+    let model = sf_infer::Model::from_bytes(&e.quantized.blob).unwrap();
+    assert_eq!(model.kind(), sf_infer::ModelKind::Universal);
+    assert_eq!(model.policies(), 5, "GPI over w and the 4 training tasks");
+    let shipped = std::fs::read(repo("models/reacher-usfa.sfb")).unwrap();
+    assert_eq!(e.quantized.blob.len(), shipped.len(), "blob length changed");
+    assert!(e.quantized.blob == shipped, "rebuilt models/reacher-usfa.sfb differs from the committed bytes");
+    let golden = golden_vectors(&e, 32, 0).unwrap();
     let stored: Golden =
-        serde_json::from_str(&std::fs::read_to_string(repo("models/reacher.golden.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(repo("models/reacher-usfa.golden.json")).unwrap())
+            .unwrap();
+    assert_eq!(golden, stored, "rebuilt golden vectors differ from models/reacher-usfa.golden.json");
+}
+
+#[test]
+fn golden_vectors_match_sf_infer_on_this_host() {
+    for (blob, golden) in [
+        ("models/reacher.sfb", "models/reacher.golden.json"),
+        ("models/reacher-usfa.sfb", "models/reacher-usfa.golden.json"),
+    ] {
+        golden_vectors_match(blob, golden);
+    }
+}
+
+fn golden_vectors_match(blob: &str, golden: &str) {
+    // Independent of the trainer: only the committed blob, the stored inputs and sf-infer.
+    let blob = std::fs::read(repo(blob)).unwrap();
+    let stored: Golden = serde_json::from_str(&std::fs::read_to_string(repo(golden)).unwrap()).unwrap();
     assert_eq!(stored.decisions.len(), stored.tasks.len() * stored.observations.len());
     let again = generate(&blob, stored.tasks.clone(), stored.observations.clone()).unwrap();
     assert_eq!(again, stored);
@@ -56,7 +83,7 @@ fn seed_example_blob_rebuilds_bit_identically() {
 /// `Model::from_bytes` and by `sf-train inspect` (its library entry point, which the CLI calls).
 #[test]
 fn every_bit_flip_and_truncation_of_the_shipped_blobs_is_rejected() {
-    for name in ["models/reacher.sfb", "models/seed-example.sfb"] {
+    for name in ["models/reacher.sfb", "models/reacher-usfa.sfb", "models/seed-example.sfb"] {
         let blob = std::fs::read(repo(name)).unwrap();
         assert!(sf_infer::Model::from_bytes(&blob).is_ok());
         let n = blob.len();

@@ -96,11 +96,15 @@ pub fn export(a: &ExportCli) -> anyhow::Result<ExitCode> {
     write_atomic(out, &e.quantized.blob)?;
     let s = &e.quantized.scheme;
     if !a.json {
+        let what = if e.policy.shape.is_universal() {
+            format!("universal int8 network with GPI over w and {} source tasks", e.meta.tasks.len())
+        } else {
+            format!("int8 MLP with {}-bit heads", a.head_bits)
+        };
         println!(
-            "wrote {} ({} bytes): int8 MLP with {}-bit heads, obs Q.{}, ψ Q.{}, w Q.{}, calibrated on {} states",
+            "wrote {} ({} bytes): {what}, obs Q.{}, ψ Q.{}, w Q.{}, calibrated on {} states",
             out.display(),
             e.quantized.blob.len(),
-            a.head_bits,
             s.obs_frac_bits,
             s.psi_frac_bits,
             s.w_frac_bits,

@@ -13,7 +13,8 @@ use crate::reacher::config::{ReacherConfig, ACTIONS, FEATURES};
 use crate::reacher::env::{Observation, Reacher};
 
 /// `n` observations from episodes that cycle through `tasks`, acting by GPI over all policies
-/// (sources `sources`) with probability 1 − ε. Episode `k` starts from `reset(seed_base ^ k)`.
+/// (sources `sources`; a universal network over `C = {w} ∪ sources`, [`super::gpi_view`]) with
+/// probability 1 − ε. Episode `k` starts from `reset(seed_base ^ k)`.
 pub fn rollout_states(
     policy: &SfPolicy,
     sources: &[Vec<f64>],
@@ -26,19 +27,22 @@ pub fn rollout_states(
     anyhow::ensure!(!tasks.is_empty(), "no tasks to roll out");
     let mut env = Reacher::new(cfg.clone()).map_err(anyhow::Error::msg)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed_base);
-    let (a, d, p) = (policy.shape.actions, policy.shape.features, sources.len());
+    let (a, d) = (policy.shape.actions, policy.shape.features);
+    let views =
+        tasks.iter().map(|w| super::gpi_view(policy, w, sources)).collect::<anyhow::Result<Vec<_>>>()?;
     let mut out = Vec::with_capacity(n);
     let mut phi = [0.0; FEATURES];
     let mut episode = 0u64;
     while out.len() < n {
         let w = &tasks[episode as usize % tasks.len()];
+        let view = &views[episode as usize % tasks.len()];
         let mut obs = env.reset(seed_base ^ episode.wrapping_mul(0x9E37_79B9));
         loop {
             out.push(obs);
             let act = if rng.random::<f64>() < epsilon {
                 rng.random_range(0..ACTIONS)
             } else {
-                gpi_argmax(&policy.psi(&obs), a, d, w, 0..p).1
+                gpi_argmax(&view.psi(&obs), a, d, w, 0..view.blocks()).1
             };
             let (next, done) = env.step(act, &mut phi);
             if done || out.len() >= n {

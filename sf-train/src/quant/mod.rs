@@ -41,7 +41,10 @@ pub fn w_fixed(w: &[f64], frac_bits: u8) -> anyhow::Result<Vec<i16>> {
         .collect()
 }
 
+use std::borrow::Cow;
 use std::path::Path;
+
+use rand::SeedableRng;
 
 use crate::deep::checkpoint::Meta;
 use crate::deep::policy::SfPolicy;
@@ -81,13 +84,43 @@ pub struct Exported {
     pub calibration: Vec<Observation>,
 }
 
-/// Loads an SF-DQN checkpoint (a checkpoint directory or a run directory) and quantizes it with
-/// activation ranges from `opts.calib` states of rollouts on its **training** tasks.
+/// The f32 policy whose GPI decides task `w`: for a universal network (USFA) its view at
+/// `C = {w} ∪ sources` (block 0 is z = w, block j + 1 source j), the order the universal blob's
+/// candidates follow; an SF network as it is.
+pub fn gpi_view<'p>(
+    policy: &'p SfPolicy,
+    w: &[f64],
+    sources: &[Vec<f64>],
+) -> anyhow::Result<Cow<'p, SfPolicy>> {
+    if policy.shape.is_universal() {
+        Ok(Cow::Owned(policy.with_candidates(&crate::deep::usfa::candidates(w, sources))?))
+    } else {
+        Ok(Cow::Borrowed(policy))
+    }
+}
+
+/// The task vectors a universal network is calibrated at: the training tasks, then `draws`
+/// task vectors from the checkpoint's own D_z (seeded from the calibration seed), never a test
+/// task chosen by hand.
+pub fn calibration_tasks(meta: &Meta, draws: usize, seed: u64) -> Vec<Vec<f64>> {
+    let dz = meta.config.usfa.clone().unwrap_or_default();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(calib::calibration_seed(seed) ^ 0xD2);
+    let mut zs = meta.tasks.clone();
+    zs.extend((0..draws).map(|_| dz.sample(&meta.tasks, &mut rng)));
+    zs
+}
+
+/// D_z draws added to the training tasks when calibrating a universal network.
+pub const CALIBRATION_DZ_DRAWS: usize = 4;
+
+/// Loads an SF-DQN or USFA checkpoint (a checkpoint directory or a run directory) and quantizes
+/// it with activation ranges from `opts.calib` states of rollouts on its **training** tasks: an
+/// MLP blob for SF-DQN, a universal blob (the training tasks as its fixed candidates) for USFA.
 pub fn export_checkpoint(checkpoint: &Path, opts: &ExportOptions) -> anyhow::Result<Exported> {
     let (policy, meta) = load_policy(checkpoint)?;
     anyhow::ensure!(
-        meta.kind == "sfdqn",
-        "{} is a {} checkpoint; export needs SF-DQN",
+        meta.kind == "sfdqn" || meta.kind == "usfa",
+        "{} is a {} checkpoint; export needs SF-DQN or USFA",
         checkpoint.display(),
         meta.kind
     );
@@ -101,7 +134,12 @@ pub fn export_checkpoint(checkpoint: &Path, opts: &ExportOptions) -> anyhow::Res
         cfg.epsilon_train,
         calib::calibration_seed(opts.seed),
     )?;
-    let quantized = ptq::quantize(&policy, &states, &opts.ptq)?;
+    let quantized = if policy.shape.is_universal() {
+        let zs = calibration_tasks(&meta, CALIBRATION_DZ_DRAWS, opts.seed);
+        ptq::quantize_universal(&policy, &states, &zs, &meta.tasks, &opts.ptq)?
+    } else {
+        ptq::quantize(&policy, &states, &opts.ptq)?
+    };
     Ok(Exported { policy, meta, quantized, calibration: states })
 }
 

@@ -27,7 +27,7 @@
 use serde::Serialize;
 use sf_infer::mlp::{HeadBits, InputQuant, TrunkLayout};
 use sf_infer::quantize::{frac_bits_for, quantize_multiplier};
-use sf_infer::writer::{write_mlp, DenseSpec, HiddenSpec, MlpSpec};
+use sf_infer::writer::{write_mlp, write_universal, DenseSpec, HiddenSpec, MlpSpec, UniversalSpec};
 
 use crate::deep::config::Layout;
 use crate::deep::policy::{DenseF32, SfPolicy};
@@ -77,7 +77,8 @@ pub struct Scheme {
 /// A quantized network: the spec, its blob and the scheme.
 #[derive(Debug, Clone)]
 pub struct Quantized {
-    /// The integer network.
+    /// The integer network; for a universal blob, the equivalent one-policy MLP on `[obs; z]`
+    /// ([`UniversalSpec::as_mlp`]).
     pub spec: MlpSpec,
     /// The validated blob bytes.
     pub blob: Vec<u8>,
@@ -108,16 +109,85 @@ pub fn quantize(policy: &SfPolicy, calib: &[Observation], opts: &PtqOptions) -> 
         input_ranges[i] = (seen * opts.headroom).max(1.0);
     }
     let obs_frac_bits = frac_bits_for(input_ranges.iter().copied().fold(0.0, f64::max));
+    let xs: Vec<Vec<f32>> = calib.iter().map(|o| o.iter().map(|&v| v as f32).collect()).collect();
+    let units = vec![obs_frac_bits; shape.inputs];
+    let (spec, scheme) = quantize_inputs(policy, &xs, input_ranges, &units, obs_frac_bits, opts)?;
+    let blob = write_mlp(&spec)
+        .map_err(|e| anyhow::anyhow!("the quantized network does not form a valid blob: {e}"))?;
+    Ok(Quantized { spec, blob, scheme: Scheme { calib_states: calib.len(), ..scheme } })
+}
 
+/// The task-input range of a universal network: D_z draws unit vectors and one-hots, so every
+/// |z_k| ≤ 1 (`deep::usfa`); a task w with a larger weight saturates its task input.
+pub const TASK_INPUT_RANGE: f64 = 1.0;
+
+/// Quantizes a universal network ψ(s, a, z) (USFA) into a universal blob whose fixed candidates
+/// are `sources` (the training tasks). Calibration inputs are `[obs; z]` for every state of
+/// `calib` and every z of `calib_z`; the observation ranges are those of [`quantize`], every
+/// task input has range ±[`TASK_INPUT_RANGE`] and arrives in the w format (`w_frac_bits`). The
+/// first layer's per-row weight scale is chosen from all its columns, observation and task,
+/// as for any layer; the task columns are then stored apart ([`UniversalSpec::from_mlp`]).
+pub fn quantize_universal(
+    policy: &SfPolicy,
+    calib: &[Observation],
+    calib_z: &[Vec<f64>],
+    sources: &[Vec<f64>],
+    opts: &PtqOptions,
+) -> anyhow::Result<Quantized> {
+    anyhow::ensure!(!calib.is_empty() && !calib_z.is_empty(), "calibration needs states and task vectors");
+    anyhow::ensure!(opts.headroom >= 1.0 && opts.headroom.is_finite(), "headroom must be ≥ 1");
+    anyhow::ensure!(opts.w_frac_bits <= 15, "w_frac_bits must be in 0..=15");
+    anyhow::ensure!(opts.head_bits == HeadBits::Eight, "a universal blob has int8 heads only");
+    check_finite(policy)?;
+    let shape = &policy.shape;
+    let (n, d) = (calib[0].len(), shape.task_inputs);
+    anyhow::ensure!(
+        shape.is_universal() && shape.inputs == n + d && d == shape.features,
+        "a universal blob needs a network on [observation; z] with z of the features' length"
+    );
+    let mut input_ranges = vec![1.0; n];
+    for &i in &RATE_INPUTS {
+        let seen = calib.iter().map(|o| o[i].abs()).fold(0.0, f64::max);
+        input_ranges[i] = (seen * opts.headroom).max(1.0);
+    }
+    let obs_frac_bits = frac_bits_for(input_ranges.iter().copied().fold(0.0, f64::max));
+    input_ranges.extend(std::iter::repeat_n(TASK_INPUT_RANGE, d));
+    let mut units = vec![obs_frac_bits; n];
+    units.extend(std::iter::repeat_n(opts.w_frac_bits, d));
+    let xs: Vec<Vec<f32>> = calib
+        .iter()
+        .flat_map(|o| calib_z.iter().map(move |z| o.iter().chain(z).map(|&v| v as f32).collect()))
+        .collect();
+    let (spec, scheme) = quantize_inputs(policy, &xs, input_ranges, &units, obs_frac_bits, opts)?;
+    let fixed =
+        sources.iter().map(|w| super::w_fixed(w, opts.w_frac_bits)).collect::<anyhow::Result<Vec<_>>>()?;
+    let universal = UniversalSpec::from_mlp(&spec, fixed)
+        .map_err(|e| anyhow::anyhow!("splitting the task columns off: {e}"))?;
+    let blob = write_universal(&universal)
+        .map_err(|e| anyhow::anyhow!("the quantized network does not form a valid blob: {e}"))?;
+    Ok(Quantized { spec, blob, scheme: Scheme { calib_states: calib.len(), ..scheme } })
+}
+
+/// The quantizer proper: the network on calibration inputs `xs` (full input vectors), input i
+/// with real range ±`input_ranges[i]` arriving as int16 with `input_frac[i]` fractional bits.
+fn quantize_inputs(
+    policy: &SfPolicy,
+    xs: &[Vec<f32>],
+    input_ranges: Vec<f64>,
+    input_frac: &[u8],
+    obs_frac_bits: u8,
+    opts: &PtqOptions,
+) -> anyhow::Result<(MlpSpec, Scheme)> {
+    let shape = &policy.shape;
     // Activation ranges per trunk and layer, and the ψ range, on the calibration states.
     let trunks = shape.trunks();
     let mut activation_max = vec![vec![0.0f64; shape.hidden.len()]; trunks];
     let mut psi_abs_max = 0.0f64;
     // inputs[t][l]: the calibration inputs of layer l of trunk t (l = hidden.len(): the heads).
     let mut inputs: Vec<Vec<Vec<Vec<f32>>>> =
-        vec![vec![Vec::with_capacity(calib.len()); shape.hidden.len() + 1]; trunks];
-    for obs in calib {
-        let x: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
+        vec![vec![Vec::with_capacity(xs.len()); shape.hidden.len() + 1]; trunks];
+    let mut psi = Vec::new();
+    for x in xs {
         for (t, layers) in policy.trunks.iter().enumerate() {
             let (mut a, mut b) = (x.clone(), Vec::new());
             for (l, layer) in layers.iter().enumerate() {
@@ -129,8 +199,15 @@ pub fn quantize(policy: &SfPolicy, calib: &[Observation], opts: &PtqOptions) -> 
             }
             inputs[t][layers.len()].push(a);
         }
-        let m = policy.psi(obs).iter().map(|p| p.abs()).fold(0.0f32, f32::max);
-        psi_abs_max = psi_abs_max.max(f64::from(m));
+        // ψ of every head from its trunk's output (what `SfPolicy::psi` computes).
+        for (j, head) in policy.heads.iter().enumerate() {
+            let t = if trunks == 1 { 0 } else { j };
+            if let Some(h) = inputs[t][shape.hidden.len()].last() {
+                head.apply(h, false, &mut psi);
+                let m = psi.iter().map(|p| p.abs()).fold(0.0f32, f32::max);
+                psi_abs_max = psi_abs_max.max(f64::from(m));
+            }
+        }
     }
     anyhow::ensure!(psi_abs_max.is_finite(), "the network's ψ is not finite on the calibration states");
     let psi_frac_bits = frac_bits_for(psi_abs_max * opts.headroom);
@@ -139,7 +216,7 @@ pub fn quantize(policy: &SfPolicy, calib: &[Observation], opts: &PtqOptions) -> 
         .iter()
         .enumerate()
         .map(|(i, &r)| {
-            let (multiplier, shift) = multiplier(2f64.powi(-i32::from(obs_frac_bits)) * 127.0 / r, || {
+            let (multiplier, shift) = multiplier(2f64.powi(-i32::from(input_frac[i])) * 127.0 / r, || {
                 format!("input {i} quantizer")
             })?;
             Ok(InputQuant { multiplier, shift, zero_point: 0 })
@@ -204,8 +281,6 @@ pub fn quantize(policy: &SfPolicy, calib: &[Observation], opts: &PtqOptions) -> 
         heads,
         head_bits: opts.head_bits,
     };
-    let blob = write_mlp(&spec)
-        .map_err(|e| anyhow::anyhow!("the quantized network does not form a valid blob: {e}"))?;
     let scheme = Scheme {
         obs_frac_bits,
         psi_frac_bits,
@@ -213,9 +288,9 @@ pub fn quantize(policy: &SfPolicy, calib: &[Observation], opts: &PtqOptions) -> 
         input_ranges,
         activation_max,
         psi_abs_max,
-        calib_states: calib.len(),
+        calib_states: xs.len(),
     };
-    Ok(Quantized { spec, blob, scheme })
+    Ok((spec, scheme))
 }
 
 /// The largest int8 weight magnitude (symmetric: −128 is never used).

@@ -7,7 +7,7 @@ use serde::Serialize;
 use sf_infer::quantize::from_fixed;
 use sf_infer::{FoldedTask, Input, Model, Scratch};
 
-use super::{obs_fixed, w_fixed};
+use super::{gpi_view, obs_fixed, w_fixed};
 use crate::deep::eval::eval_seed;
 use crate::deep::policy::{gpi_argmax, gpi_value, SfPolicy};
 use crate::env::Env;
@@ -177,7 +177,7 @@ pub fn report(
         "empty report set"
     );
     let model = Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("blob: {e}"))?;
-    let (a, d, p) = (policy.shape.actions, policy.shape.features, sources.len());
+    let (a, d) = (policy.shape.actions, policy.shape.features);
     let frac = model.obs_frac_bits().ok_or_else(|| anyhow::anyhow!("not an MLP blob"))?;
     let mut scratch = HostScratch::new();
     let mut folded = Box::new(HostFolded::new());
@@ -187,14 +187,17 @@ pub fn report(
     let mut agree_beyond_ties = 0usize;
     let mut q_u = vec![0i64; a];
     let mut q_f = vec![0i64; a];
-    let eps_calib = max_q_error(&model, policy, p, states.calibration, tasks)?;
+    let eps_calib = max_q_error(&model, policy, sources, states.calibration, tasks)?;
     let (mut certified, mut certified_agree_f, mut certified_agree_u) = (0usize, 0usize, 0usize);
     for w in tasks {
         let wq = w_fixed(w, model.w_frac_bits())?;
         let task = model.task(&wq).map_err(|e| anyhow::anyhow!("task: {e}"))?;
         model.fold_task(&task, &mut *folded).map_err(|e| anyhow::anyhow!("fold: {e}"))?;
+        // SF-DQN: its policies; USFA: the candidates {w} ∪ sources, in the blob's order.
+        let view = gpi_view(policy, w, sources)?;
+        let p = view.blocks();
         for obs in held_out {
-            let psi = policy.psi(obs);
+            let psi = view.psi(obs);
             let x: [i16; OBS_DIM] = obs_fixed(obs, frac)?;
             let input = Input::Observation(&x);
             let mut paths = IntPaths { model: &model, task: &task, folded: &folded, scratch: &mut scratch };
@@ -235,9 +238,11 @@ pub fn report(
         let task = model.task(&wq).map_err(anyhow::Error::msg)?;
         model.fold_task(&task, &mut *folded).map_err(anyhow::Error::msg)?;
         let (mut r32, mut r8) = (0.0, 0.0);
+        let view = gpi_view(policy, w, sources)?;
+        let p = view.blocks();
         for k in 0..episodes {
             let s = eval_seed(seed, k);
-            r32 += episode_return(cfg, w, s, 0.0, |o| Ok(gpi_argmax(&policy.psi(o), a, d, w, 0..p).1))?;
+            r32 += episode_return(cfg, w, s, 0.0, |o| Ok(gpi_argmax(&view.psi(o), a, d, w, 0..p).1))?;
             r8 += episode_return(cfg, w, s, 0.0, |o| {
                 Ok(usize::from(int8_action(&model, &folded, &mut scratch, o)?.action))
             })?;
@@ -327,7 +332,7 @@ fn q_errors(
 fn max_q_error(
     model: &Model<'_>,
     policy: &SfPolicy,
-    policies: usize,
+    sources: &[Vec<f64>],
     states: &[Observation],
     tasks: &[Vec<f64>],
 ) -> anyhow::Result<f64> {
@@ -340,12 +345,14 @@ fn max_q_error(
     for w in tasks {
         let task = model.task(&w_fixed(w, model.w_frac_bits())?).map_err(|e| anyhow::anyhow!("task: {e}"))?;
         model.fold_task(&task, &mut *folded).map_err(|e| anyhow::anyhow!("fold: {e}"))?;
+        let view = gpi_view(policy, w, sources)?;
+        let policies = view.blocks();
         for obs in states {
             let x: [i16; OBS_DIM] = obs_fixed(obs, frac)?;
             let mut paths = IntPaths { model, task: &task, folded: &folded, scratch: &mut scratch };
             q_errors(
                 &mut paths,
-                &policy.psi(obs),
+                &view.psi(obs),
                 Input::Observation(&x),
                 w,
                 (policies, a, d),
