@@ -268,10 +268,13 @@ pub fn results(
     }
     println!("mean normalized zero-shot GPI return: {:.3} ± {:.3} over {} seeds", r.mean, r.std, seeds.len());
     let own: Vec<f64> = r.rows.iter().filter_map(|row| row.normalized_own_z).collect();
+    let share: Vec<f64> = r.rows.iter().filter_map(|row| row.own_z_share).collect();
     if !own.is_empty() {
         println!(
-            "the universal network's own policy (z = w alone): {:.3} mean normalized return",
-            own.iter().sum::<f64>() / own.len() as f64
+            "the universal network's own policy (z = w alone): {:.3} mean normalized return; z = w \
+             wins {:.1} % of the GPI decisions",
+            own.iter().sum::<f64>() / own.len() as f64,
+            100.0 * share.iter().sum::<f64>() / share.len().max(1) as f64
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -61,6 +61,25 @@ pub fn resolve_input(path: &Path, flag: &str) -> anyhow::Result<PathBuf> {
     Ok(path.to_path_buf())
 }
 
+/// The greedy f32 return of USFA-GPI over C = {w} ∪ sources on each test task, from the
+/// episode starts of the export report's returns (seed 0, ε = 0).
+fn usfa_returns(checkpoint: &Path, episodes: usize) -> anyhow::Result<Vec<f64>> {
+    use sf_train::deep::{eval::mean_return, policy::gpi_argmax, usfa::candidates};
+    let (policy, meta) = sf_train::deep::results::load_policy(checkpoint)?;
+    anyhow::ensure!(meta.kind == "usfa", "{} is a {} checkpoint, not USFA", checkpoint.display(), meta.kind);
+    let (a, d) = (meta.shape.actions, meta.shape.features);
+    sf_train::quant::test_tasks()
+        .iter()
+        .map(|w| {
+            let view = policy.with_candidates(&candidates(w, &meta.tasks))?;
+            let c = view.blocks();
+            Ok(mean_return(&view, &meta.config.reacher, w, episodes, 0, 0.0, |psi| {
+                gpi_argmax(psi, a, d, w, 0..c).1
+            }))
+        })
+        .collect()
+}
+
 /// `sf-train demo`: seed examples → export both shipped models → HIL on the M4F → summary,
 /// plots and an arm picture in `out`.
 pub fn demo(
@@ -142,6 +161,13 @@ pub fn demo(
         q.return_ratio
     );
     summary.push(("blobs rebuild as shipped".into(), format!("{same_as_shipped}"), same_as_shipped));
+    // The universal network beside SF-DQN, both f32 on the host from the same episode starts:
+    // GPI over the 4 sources against GPI over C = {w} ∪ sources.
+    let usfa = usfa_returns(&root.join("models/usfa-ckpt"), episodes)?;
+    let sf_mean = q.returns.iter().map(|r| r.f32).sum::<f64>() / q.returns.len() as f64;
+    let usfa_mean = usfa.iter().sum::<f64>() / usfa.len() as f64;
+    println!("  zero-shot f32 return on the test tasks: SF-GPI {sf_mean:.2}, USFA-GPI {usfa_mean:.2}");
+    summary.push(("f32 return: SF-GPI / USFA-GPI".into(), format!("{sf_mean:.2} / {usfa_mean:.2}"), true));
     summary.push((
         "int8 / f32 return (≥ 0.99)".into(),
         format!("{:.4}", q.return_ratio),
@@ -213,6 +239,7 @@ pub fn demo(
                 values: h.tasks.iter().map(|t| t.r#return).collect(),
                 errors: None,
             },
+            Bars { label: "USFA-GPI f32 (host)", values: usfa.clone(), errors: None },
         ],
     )?;
     let arm_png = out.join("hil-arm-target8.png");

@@ -76,6 +76,10 @@ pub struct TaskEval {
     /// C = {w} without the sources); absent for SF-DQN.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub own_z_return: Option<f64>,
+    /// A universal network's share of GPI decisions (the ε-random ones aside) won by the
+    /// candidate z = w; absent for SF-DQN.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub own_z_share: Option<f64>,
 }
 
 /// The `reacher eval` output.
@@ -118,9 +122,14 @@ pub fn evaluate(
                 (policy, 0)
             };
             let blocks = policy.blocks();
+            let (mut decisions, mut own_wins) = (0usize, 0usize);
             let gpi_return = mean_return(policy, cfg, w, episodes, seed, epsilon, |psi| {
-                gpi_argmax(psi, a, d, w, 0..blocks).1
+                let (j, action, _) = gpi_argmax(psi, a, d, w, 0..blocks);
+                decisions += 1;
+                own_wins += usize::from(j == 0);
+                action
             });
+            let own_z_share = universal.then(|| own_wins as f64 / decisions.max(1) as f64);
             let source_returns = (0..p)
                 .map(|j| {
                     let b = first_source + j;
@@ -133,7 +142,14 @@ pub fn evaluate(
                 mean_return(policy, cfg, w, episodes, seed, epsilon, |psi| gpi_argmax(psi, a, d, w, 0..1).1)
             });
             let random_return = mean_return(policy, cfg, w, episodes, seed, 1.0, |_| 0);
-            Ok(TaskEval { w: w.clone(), gpi_return, source_returns, random_return, own_z_return })
+            Ok(TaskEval {
+                w: w.clone(),
+                gpi_return,
+                source_returns,
+                random_return,
+                own_z_return,
+                own_z_share,
+            })
         })
         .collect::<anyhow::Result<_>>()?;
     Ok(EvalReport { episodes, seed, epsilon, tasks })

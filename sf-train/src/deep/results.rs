@@ -61,6 +61,9 @@ pub struct Row {
     /// absent for SF-DQN.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub normalized_own_z: Option<f64>,
+    /// A universal network's share of GPI decisions won by z = w.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub own_z_share: Option<f64>,
 }
 
 /// The whole table with its summary.
@@ -211,6 +214,7 @@ pub fn collect(
                 normalized_gpi: norm(t.gpi_return),
                 normalized_best_source: norm(best),
                 normalized_own_z: t.own_z_return.map(norm),
+                own_z_share: t.own_z_share,
             });
         }
     }
