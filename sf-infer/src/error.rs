@@ -154,10 +154,36 @@ pub enum Error {
     /// No slot of the model partition holds a model: the slots are empty (erased), or none
     /// passed validation. A firmware without a model answers every request but `Ping` with it.
     NoModel,
+
+    // ---- Updating a slot over the link (see [`crate::update`]; added after the codes 1–36) ----
+    /// A `Chunk` or `Commit` arrived with no update open: none was begun, or the last one ended
+    /// (committed, aborted, failed, or expired: see [`Error::UpdateTimeout`]).
+    UpdateNotStarted,
+    /// A `Chunk`'s offset is not the next byte the update expects (a gap, or a repeat). The
+    /// update is abandoned.
+    UpdateOutOfOrder,
+    /// `BeginUpdate` announced a blob larger than a slot holds.
+    UpdateTooLarge,
+    /// A `Chunk` runs past the length `BeginUpdate` announced. The update is abandoned.
+    UpdateOverflow,
+    /// `Commit` arrived before all the announced bytes. The update is abandoned.
+    UpdateIncomplete,
+    /// The open update expired: [`crate::update::IDLE_LIMIT`] frames in a row arrived without
+    /// advancing it. Reported once, to the next `Chunk` or `Commit`.
+    UpdateTimeout,
+    /// `BeginUpdate`'s sequence number is not above the serving slot's, so boot would not
+    /// prefer the new slot.
+    UpdateStale,
+    /// The flash driver refused an erase, a write or a read (out of bounds, misaligned, or a
+    /// hardware fault). The update is abandoned.
+    FlashError,
+    /// This firmware takes no update over the link: it serves an embedded blob, or its board
+    /// has no writable flash for the slots (see `docs/PARTITION.md`).
+    UpdateUnsupported,
 }
 
 /// The stable wire code of every variant, in [`Error::code`] order (index = code − 1).
-const CODE_NAMES: [&str; 36] = [
+const CODE_NAMES: [&str; 45] = [
     "Truncated",
     "TrailingBytes",
     "BadMagic",
@@ -194,6 +220,15 @@ const CODE_NAMES: [&str; 36] = [
     "WideHeadTooWide",
     "WideHeadsUnsupported",
     "NoModel",
+    "UpdateNotStarted",
+    "UpdateOutOfOrder",
+    "UpdateTooLarge",
+    "UpdateOverflow",
+    "UpdateIncomplete",
+    "UpdateTimeout",
+    "UpdateStale",
+    "FlashError",
+    "UpdateUnsupported",
 ];
 
 impl Error {
@@ -237,6 +272,15 @@ impl Error {
             Error::WideHeadTooWide => 34,
             Error::WideHeadsUnsupported => 35,
             Error::NoModel => 36,
+            Error::UpdateNotStarted => 37,
+            Error::UpdateOutOfOrder => 38,
+            Error::UpdateTooLarge => 39,
+            Error::UpdateOverflow => 40,
+            Error::UpdateIncomplete => 41,
+            Error::UpdateTimeout => 42,
+            Error::UpdateStale => 43,
+            Error::FlashError => 44,
+            Error::UpdateUnsupported => 45,
         }
     }
 
@@ -294,6 +338,15 @@ impl fmt::Display for Error {
             Error::NonFinite => f.write_str("value is NaN or infinite"),
             Error::Encode => f.write_str("could not encode the metadata"),
             Error::NoModel => f.write_str("no valid model in either slot of the model partition"),
+            Error::UpdateNotStarted => f.write_str("no update is open (send BeginUpdate first)"),
+            Error::UpdateOutOfOrder => f.write_str("update chunk is not at the next expected offset"),
+            Error::UpdateTooLarge => f.write_str("update is larger than a slot holds"),
+            Error::UpdateOverflow => f.write_str("update chunk runs past the announced length"),
+            Error::UpdateIncomplete => f.write_str("commit before all the announced bytes arrived"),
+            Error::UpdateTimeout => f.write_str("the open update expired without progress"),
+            Error::UpdateStale => f.write_str("update sequence number is not above the serving slot's"),
+            Error::FlashError => f.write_str("the flash driver refused an erase, write or read"),
+            Error::UpdateUnsupported => f.write_str("this firmware takes no update over the link"),
         }
     }
 }

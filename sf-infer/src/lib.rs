@@ -46,6 +46,8 @@
 //! - [`wire`]: the serial protocol (postcard + CRC-32 + COBS) shared with the host.
 //! - [`partition`]: the two flash slots a firmware without an embedded model reads its blob
 //!   from, and the choice between them at boot.
+//! - [`update`]: replacing a slot over the link, power-safely, through the `embedded-storage`
+//!   `NorFlash` trait (the firmware's flash driver, or a simulated NOR flash in the tests).
 //! - [`quantize`], [`writer`] (feature `std`): host-side float → fixed conversion and blob
 //!   writing, sharing the types above so the format cannot drift.
 //!
@@ -97,6 +99,7 @@ pub mod peer_access;
 pub mod scratch;
 pub mod tabular;
 pub mod task;
+pub mod update;
 pub mod wire;
 
 #[cfg(feature = "std")]

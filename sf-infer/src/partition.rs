@@ -177,6 +177,17 @@ pub fn validate<'a>(slot: &'a [u8], buffers: &Buffers) -> Result<ValidSlot<'a>> 
     let header = SlotHeader::parse(slot)?;
     let end = SLOT_HEADER_LEN.saturating_add(usize::try_from(header.len).unwrap_or(usize::MAX));
     let blob = slot.get(SLOT_HEADER_LEN..end).ok_or(Error::Truncated)?;
+    validate_blob(header, blob, buffers)
+}
+
+/// The checks of [`validate`] after the header's own: `blob` (the `header.len` bytes after it)
+/// against `header.blob_crc` ([`Error::CrcMismatch`]), [`Model::from_bytes`], and
+/// [`check_fits`]. An update ([`crate::update`]) runs them on the written blob before it writes
+/// the header.
+pub fn validate_blob<'a>(header: SlotHeader, blob: &'a [u8], buffers: &Buffers) -> Result<ValidSlot<'a>> {
+    if usize::try_from(header.len).ok() != Some(blob.len()) {
+        return Err(Error::Truncated);
+    }
     if CRC32.checksum(blob) != header.blob_crc {
         return Err(Error::CrcMismatch);
     }

@@ -2,7 +2,10 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
 
 use sf_infer::error::{Array, Dim};
-use sf_infer::wire::{decode, encode, DeviceMsg, FrameReader, HostMsg, Push, MAX_FRAME};
+use sf_infer::wire::{
+    decode, encode, ready_protocol, DeviceMsg, FrameReader, HostMsg, Push, CHUNK_MAX, MAX_FRAME,
+    PROTOCOL_VERSION,
+};
 use sf_infer::Error;
 
 fn frame_of<T: serde::Serialize>(msg: &T) -> Vec<u8> {
@@ -36,6 +39,12 @@ fn host_msgs() -> Vec<HostMsg> {
         HostMsg::Observe { seq: u32::MAX, obs: heapless::Vec::from_slice(&[i16::MAX; 64]).unwrap() },
         HostMsg::SetMode { folded: false },
         HostMsg::GetStats,
+        HostMsg::BeginUpdate { len: 64_904, crc: 0xFFFF_FFFF, seq: u32::MAX },
+        HostMsg::Chunk { offset: 0, bytes: heapless::Vec::from_slice(&[0, 1, 0xFF]).unwrap() },
+        HostMsg::Chunk { offset: u32::MAX, bytes: heapless::Vec::from_slice(&[0; CHUNK_MAX]).unwrap() },
+        HostMsg::Chunk { offset: 7, bytes: heapless::Vec::from_slice(&[0xFF; CHUNK_MAX]).unwrap() },
+        HostMsg::Commit,
+        HostMsg::Abort,
     ]
 }
 
@@ -52,12 +61,23 @@ fn every_message_round_trips_through_a_frame() {
         assert_eq!(decode::<HostMsg>(&mut body).unwrap(), msg);
     }
     let device = [
-        DeviceMsg::Ready { kind: 1, policies: 4, actions: 9, features: 12, inputs: 6, blob_crc: 0x985c_3eeb },
+        DeviceMsg::Ready {
+            protocol: PROTOCOL_VERSION,
+            kind: 1,
+            policies: 4,
+            actions: 9,
+            features: 12,
+            inputs: 6,
+            blob_crc: 0x985c_3eeb,
+            slot_seq: 1,
+        },
         DeviceMsg::Pong,
         DeviceMsg::TaskSet { ticks: 123_456 },
         DeviceMsg::Action { seq: 7, action: 8, policy: 3, q: -(1 << 40), ticks: 9_999_999 },
         DeviceMsg::Error { seq: 0, code: 30 },
         DeviceMsg::Stats { stack_peak_bytes: 1500, frames_ok: 1, frames_bad: 2, decisions: 3 },
+        DeviceMsg::Ack { offset: u32::MAX },
+        DeviceMsg::Committed { slot_seq: 2, blob_crc: 0, task_kept: false },
     ];
     for msg in device {
         let f = frame_of(&msg);
@@ -71,6 +91,105 @@ fn a_known_frame_has_the_documented_bytes() {
     // Ping is variant 0: postcard body [0x00], CRC-32/ISO-HDLC of [0x00] = 0xD202EF8D (LE
     // 8D EF 02 D2), COBS of [00 8D EF 02 D2] = [01 05 8D EF 02 D2], then the delimiter.
     assert_eq!(frame_of(&HostMsg::Ping), vec![0x01, 0x05, 0x8D, 0xEF, 0x02, 0xD2, 0x00]);
+}
+
+/// The frames of docs/PROTOCOL.md's update examples, byte for byte. The expected bytes were
+/// computed outside Rust (Python's `zlib.crc32` and a hand-written COBS encoder), so they are an
+/// independent reference for the varints, the CRC and the framing.
+#[test]
+fn the_update_messages_have_the_documented_bytes() {
+    let hex = |s: &str| s.split(' ').map(|b| u8::from_str_radix(b, 16).unwrap()).collect::<Vec<u8>>();
+    let host = [
+        (
+            HostMsg::BeginUpdate { len: 300, crc: 0x1234_5678, seq: 2 },
+            "0E 05 AC 02 F8 AC D1 91 01 02 BE 07 D9 1F 00",
+        ),
+        (
+            HostMsg::Chunk { offset: 240, bytes: heapless::Vec::from_slice(&[0, 1, 2]).unwrap() },
+            "05 06 F0 01 03 07 01 02 6E 25 EE 33 00",
+        ),
+        (HostMsg::Commit, "06 07 2E 7A 66 4C 00"),
+        (HostMsg::Abort, "06 08 BF 67 D9 DC 00"),
+    ];
+    for (msg, bytes) in host {
+        assert_eq!(frame_of(&msg), hex(bytes), "{msg:?}");
+    }
+    let device = [
+        (DeviceMsg::Ack { offset: 240 }, "08 06 F0 01 8B 74 77 98 00"),
+        (
+            DeviceMsg::Committed { slot_seq: 2, blob_crc: 0xDEAD_BEEF, task_kept: true },
+            "0D 07 02 EF FD B6 F5 0D 01 44 14 71 E6 00",
+        ),
+        (
+            DeviceMsg::Ready {
+                protocol: 2,
+                kind: 1,
+                policies: 4,
+                actions: 9,
+                features: 12,
+                inputs: 6,
+                blob_crc: 0x985c_3eeb,
+                slot_seq: 1,
+            },
+            "01 11 02 01 04 09 0C 06 EB FD F0 C2 09 01 72 91 59 CD 00",
+        ),
+    ];
+    for (msg, bytes) in device {
+        assert_eq!(frame_of(&msg), hex(bytes), "{msg:?}");
+    }
+    // The largest chunk fits the frame buffer with its worst-case offset.
+    let big =
+        HostMsg::Chunk { offset: u32::MAX, bytes: heapless::Vec::from_slice(&[0xFF; CHUNK_MAX]).unwrap() };
+    assert!(frame_of(&big).len() <= MAX_FRAME);
+    let over = [0u8; CHUNK_MAX + 1];
+    assert!(heapless::Vec::<u8, CHUNK_MAX>::from_slice(&over).is_err());
+}
+
+/// A host reads the device's protocol version from `Ready`, whichever version sent it: a
+/// version-1 `Ready` (no version field; kind 2 would look like version 2 if read naively) is
+/// told apart by its layout, and a later version by its first field.
+#[test]
+fn the_protocol_version_is_read_from_any_ready() {
+    #[derive(serde::Serialize)]
+    enum V1 {
+        Ready { kind: u8, policies: u8, actions: u8, features: u8, inputs: u8, blob_crc: u32 },
+    }
+    #[derive(serde::Serialize)]
+    enum V3 {
+        Ready { protocol: u16, fields: [u8; 3] },
+    }
+    let strip = |mut f: Vec<u8>| {
+        f.pop();
+        f
+    };
+    for kind in [0, 1, 2] {
+        let v1 = V1::Ready { kind, policies: 4, actions: 9, features: 12, inputs: 6, blob_crc: 0x985c_3eeb };
+        assert_eq!(ready_protocol(&mut strip(frame_of(&v1))), Some(1), "v1 Ready of kind {kind}");
+    }
+    let v2 = DeviceMsg::Ready {
+        protocol: PROTOCOL_VERSION,
+        kind: 2,
+        policies: 4,
+        actions: 9,
+        features: 12,
+        inputs: 6,
+        blob_crc: 7,
+        slot_seq: 0,
+    };
+    assert_eq!(ready_protocol(&mut strip(frame_of(&v2))), Some(2));
+    let v3 = V3::Ready { protocol: 300, fields: [1, 2, 3] };
+    assert_eq!(ready_protocol(&mut strip(frame_of(&v3))), Some(300));
+    assert_eq!(ready_protocol(&mut strip(frame_of(&DeviceMsg::Pong))), None);
+    let mut bad = strip(frame_of(&v2));
+    bad[3] ^= 1;
+    assert_eq!(ready_protocol(&mut bad), None, "a frame with a bad CRC");
+    // A v1 host's decoder (the v1 layout) refuses a v2 Ready: trailing bytes, never a misread.
+    #[derive(serde::Deserialize, Debug)]
+    #[allow(dead_code)]
+    enum V1In {
+        Ready { kind: u8, policies: u8, actions: u8, features: u8, inputs: u8, blob_crc: u32 },
+    }
+    assert_eq!(decode::<V1In>(&mut strip(frame_of(&v2))).err(), Some(Error::FrameMalformed));
 }
 
 #[test]
@@ -175,6 +294,15 @@ fn error_codes_are_distinct_and_named_after_their_variant() {
         Error::WideHeadTooWide,
         Error::WideHeadsUnsupported,
         Error::NoModel,
+        Error::UpdateNotStarted,
+        Error::UpdateOutOfOrder,
+        Error::UpdateTooLarge,
+        Error::UpdateOverflow,
+        Error::UpdateIncomplete,
+        Error::UpdateTimeout,
+        Error::UpdateStale,
+        Error::FlashError,
+        Error::UpdateUnsupported,
     ];
     let mut codes: Vec<u8> = all.iter().map(Error::code).collect();
     for e in &all {
@@ -188,6 +316,7 @@ fn error_codes_are_distinct_and_named_after_their_variant() {
     // Codes are 1..=N with no gap: a new variant takes the next number.
     assert_eq!(codes, (1..=all.len() as u8).collect::<Vec<_>>());
     assert_eq!(Error::NoModel.code(), 36);
+    assert_eq!(Error::UpdateUnsupported.code(), 45);
     assert_eq!(Error::code_name(0), "unknown");
     assert_eq!(Error::code_name(200), "unknown");
 }
@@ -207,16 +336,53 @@ mod written_out_serialize_matches_the_derive {
         Observe { seq: u32, obs: heapless::Vec<i16, 64> },
         SetMode { folded: bool },
         GetStats,
+        BeginUpdate { len: u32, crc: u32, seq: u32 },
+        Chunk { offset: u32, bytes: heapless::Vec<u8, 128> },
+        Commit,
+        Abort,
     }
 
     #[derive(serde::Serialize)]
     enum DeviceMirror {
-        Ready { kind: u8, policies: u8, actions: u8, features: u8, inputs: u8, blob_crc: u32 },
+        Ready {
+            protocol: u16,
+            kind: u8,
+            policies: u8,
+            actions: u8,
+            features: u8,
+            inputs: u8,
+            blob_crc: u32,
+            slot_seq: u32,
+        },
         Pong,
-        TaskSet { ticks: u32 },
-        Action { seq: u32, action: u8, policy: u8, q: i64, ticks: u32 },
-        Error { seq: u32, code: u8 },
-        Stats { stack_peak_bytes: u32, frames_ok: u32, frames_bad: u32, decisions: u32 },
+        TaskSet {
+            ticks: u32,
+        },
+        Action {
+            seq: u32,
+            action: u8,
+            policy: u8,
+            q: i64,
+            ticks: u32,
+        },
+        Error {
+            seq: u32,
+            code: u8,
+        },
+        Stats {
+            stack_peak_bytes: u32,
+            frames_ok: u32,
+            frames_bad: u32,
+            decisions: u32,
+        },
+        Ack {
+            offset: u32,
+        },
+        Committed {
+            slot_seq: u32,
+            blob_crc: u32,
+            task_kept: bool,
+        },
     }
 
     fn host_mirror(m: &HostMsg) -> HostMirror {
@@ -228,13 +394,28 @@ mod written_out_serialize_matches_the_derive {
             }
             HostMsg::SetMode { folded } => HostMirror::SetMode { folded },
             HostMsg::GetStats => HostMirror::GetStats,
+            HostMsg::BeginUpdate { len, crc, seq } => HostMirror::BeginUpdate { len, crc, seq },
+            HostMsg::Chunk { offset, bytes } => {
+                HostMirror::Chunk { offset, bytes: heapless::Vec::from_slice(&bytes).unwrap() }
+            }
+            HostMsg::Commit => HostMirror::Commit,
+            HostMsg::Abort => HostMirror::Abort,
         }
     }
 
     fn device_mirror(m: &DeviceMsg) -> DeviceMirror {
         match *m {
-            DeviceMsg::Ready { kind, policies, actions, features, inputs, blob_crc } => {
-                DeviceMirror::Ready { kind, policies, actions, features, inputs, blob_crc }
+            DeviceMsg::Ready { protocol, kind, policies, actions, features, inputs, blob_crc, slot_seq } => {
+                DeviceMirror::Ready {
+                    protocol,
+                    kind,
+                    policies,
+                    actions,
+                    features,
+                    inputs,
+                    blob_crc,
+                    slot_seq,
+                }
             }
             DeviceMsg::Pong => DeviceMirror::Pong,
             DeviceMsg::TaskSet { ticks } => DeviceMirror::TaskSet { ticks },
@@ -244,6 +425,10 @@ mod written_out_serialize_matches_the_derive {
             DeviceMsg::Error { seq, code } => DeviceMirror::Error { seq, code },
             DeviceMsg::Stats { stack_peak_bytes, frames_ok, frames_bad, decisions } => {
                 DeviceMirror::Stats { stack_peak_bytes, frames_ok, frames_bad, decisions }
+            }
+            DeviceMsg::Ack { offset } => DeviceMirror::Ack { offset },
+            DeviceMsg::Committed { slot_seq, blob_crc, task_kept } => {
+                DeviceMirror::Committed { slot_seq, blob_crc, task_kept }
             }
         }
     }
@@ -267,11 +452,21 @@ mod written_out_serialize_matches_the_derive {
         const U32: &[u32] =
             &[0, 1, 127, 128, 16_383, 16_384, (1 << 21) - 1, 1 << 21, (1 << 28) - 1, 1 << 28, u32::MAX];
         const I64: &[i64] = &[0, 1, -1, 63, -64, 64, -65, 1 << 40, i64::MAX, i64::MIN, i64::MIN + 1];
+        const U16: &[u16] = &[0, 1, 2, 127, 128, 16_383, 16_384, u16::MAX];
         let (u, q, b) = (|| int(U32), || int(I64), || any::<u8>());
         prop_oneof![
-            (b(), b(), b(), b(), b(), u()).prop_map(
-                |(kind, policies, actions, features, inputs, blob_crc)| {
-                    DeviceMsg::Ready { kind, policies, actions, features, inputs, blob_crc }
+            (int(U16), (b(), b(), b(), b(), b()), u(), u()).prop_map(
+                |(protocol, (kind, policies, actions, features, inputs), blob_crc, slot_seq)| {
+                    DeviceMsg::Ready {
+                        protocol,
+                        kind,
+                        policies,
+                        actions,
+                        features,
+                        inputs,
+                        blob_crc,
+                        slot_seq,
+                    }
                 }
             ),
             Just(DeviceMsg::Pong),
@@ -287,11 +482,18 @@ mod written_out_serialize_matches_the_derive {
             (u(), u(), u(), u()).prop_map(|(stack_peak_bytes, frames_ok, frames_bad, decisions)| {
                 DeviceMsg::Stats { stack_peak_bytes, frames_ok, frames_bad, decisions }
             }),
+            u().prop_map(|offset| DeviceMsg::Ack { offset }),
+            (u(), u(), any::<bool>()).prop_map(|(slot_seq, blob_crc, task_kept)| DeviceMsg::Committed {
+                slot_seq,
+                blob_crc,
+                task_kept
+            }),
         ]
     }
 
     fn host_msg() -> impl Strategy<Value = HostMsg> {
         const I16: &[i16] = &[0, 1, -1, 63, -64, 64, -65, 8191, -8192, 8192, i16::MAX, i16::MIN];
+        const U32: &[u32] = &[0, 1, 127, 128, 16_383, 16_384, 1 << 28, u32::MAX];
         let values = |n: usize| proptest::collection::vec(int(I16), 0..=n);
         prop_oneof![
             Just(HostMsg::Ping),
@@ -302,6 +504,12 @@ mod written_out_serialize_matches_the_derive {
             }),
             any::<bool>().prop_map(|folded| HostMsg::SetMode { folded }),
             Just(HostMsg::GetStats),
+            (int(U32), int(U32), int(U32)).prop_map(|(len, crc, seq)| HostMsg::BeginUpdate { len, crc, seq }),
+            (int(U32), proptest::collection::vec(any::<u8>(), 0..=CHUNK_MAX)).prop_map(|(offset, bytes)| {
+                HostMsg::Chunk { offset, bytes: heapless::Vec::from_slice(&bytes).unwrap() }
+            }),
+            Just(HostMsg::Commit),
+            Just(HostMsg::Abort),
         ]
     }
 

@@ -7,9 +7,15 @@
 //!
 //! ```text
 //! host → device: Ping | SetTask { w } | Observe { seq, obs } | SetMode { folded } | GetStats
-//! device → host: Ready { .. } | Pong | TaskSet { ticks } | Action { seq, action, policy, q, ticks }
-//!                | Error { seq, code } | Stats { .. }
+//!                | BeginUpdate { len, crc, seq } | Chunk { offset, bytes } | Commit | Abort
+//! device → host: Ready { protocol, .. } | Pong | TaskSet { ticks }
+//!                | Action { seq, action, policy, q, ticks } | Error { seq, code } | Stats { .. }
+//!                | Ack { offset } | Committed { slot_seq, blob_crc, task_kept }
 //! ```
+//!
+//! The protocol's version is [`PROTOCOL_VERSION`]; `Ready` carries it as its first field, and
+//! [`ready_protocol`] reads it from any version's `Ready` (version 1 had none), so a host tells a
+//! device of another version by number instead of misreading it.
 
 use cobs::{EncoderState, PushResult};
 use heapless::Vec;
@@ -27,6 +33,16 @@ pub const MAX_FRAME: usize = 256;
 
 /// `seq` of an [`DeviceMsg::Error`] answering a frame that could not be read at all.
 pub const SEQ_UNKNOWN: u32 = 0;
+
+/// The version of this protocol, sent first in [`DeviceMsg::Ready`]. Version 1 had no update
+/// messages and no version field; version 2 added both (`docs/PROTOCOL.md`).
+pub const PROTOCOL_VERSION: u16 = 2;
+
+/// The most blob bytes one [`HostMsg::Chunk`] carries. Frames could carry up to 241 (with the
+/// tag, a 5-byte offset, a 2-byte length, the CRC and the COBS overhead within [`MAX_FRAME`]);
+/// 128 keeps a `Chunk` no larger than an `Observe` of 64 values, so `HostMsg` and the stack
+/// frames that hold one do not grow on the 16 KiB-RAM micro:bit.
+pub const CHUNK_MAX: usize = 128;
 
 mod ser;
 
@@ -56,6 +72,30 @@ pub enum HostMsg {
     },
     /// Asks for [`DeviceMsg::Stats`].
     GetStats,
+    /// Opens an update of the slot that is not serving (`docs/PARTITION.md`): erases it and
+    /// expects `len` blob bytes. Answered by `Ack { offset: 0 }`; a new `BeginUpdate` restarts.
+    BeginUpdate {
+        /// Bytes of the blob to come.
+        len: u32,
+        /// CRC-32/ISO-HDLC of those bytes, checked at `Commit`.
+        crc: u32,
+        /// The new slot's sequence number: above the serving slot's, or 0 for "one above".
+        seq: u32,
+    },
+    /// Blob bytes at `offset` (from the blob's first byte), which must be the next byte
+    /// expected; answered by `Ack { offset: offset + bytes.len() }`. The frame's CRC-32 is
+    /// the chunk's integrity check.
+    Chunk {
+        /// Where `bytes` go in the blob.
+        offset: u32,
+        /// At most [`CHUNK_MAX`] bytes.
+        bytes: Vec<u8, CHUNK_MAX>,
+    },
+    /// Validates the received blob as boot would, then writes the slot's header (making it
+    /// the one boot serves) and switches to it; answered by [`DeviceMsg::Committed`].
+    Commit,
+    /// Abandons the open update (the old model keeps serving); answered by `Pong`.
+    Abort,
 }
 
 /// Device → host. Its `Serialize` is written out in `ser` (the same bytes as postcard's derive).
@@ -63,6 +103,8 @@ pub enum HostMsg {
 pub enum DeviceMsg {
     /// Sent once at boot after the blob validated.
     Ready {
+        /// [`PROTOCOL_VERSION`]: the first field of `Ready` in every version from 2 on.
+        protocol: u16,
         /// Model kind byte (0 tabular, 1 MLP, 2 MLP with int16 heads).
         kind: u8,
         /// P.
@@ -75,6 +117,9 @@ pub enum DeviceMsg {
         inputs: u8,
         /// The CRC-32 stored in the blob, to tell which model is flashed.
         blob_crc: u32,
+        /// The serving slot's sequence number (0 for an embedded blob): an update takes a
+        /// higher one.
+        slot_seq: u32,
     },
     /// Answer to `Ping` and `SetMode`.
     Pong,
@@ -115,6 +160,51 @@ pub enum DeviceMsg {
         /// Decisions made.
         decisions: u32,
     },
+    /// An update step succeeded: `offset` blob bytes have been received (and written).
+    Ack {
+        /// The next offset the update expects.
+        offset: u32,
+    },
+    /// `Commit` succeeded: the new slot is written, valid, and serving.
+    Committed {
+        /// Its sequence number.
+        slot_seq: u32,
+        /// Its blob's own CRC (the blob's last 4 bytes), as `Ready` reports it.
+        blob_crc: u32,
+        /// `true` if the task set before was folded again for the new model; `false` if the
+        /// new model's dims differ (or no task was set), so `SetTask` must come first.
+        task_kept: bool,
+    },
+}
+
+/// The protocol version of a device whose `Ready` frame (without its delimiter) is `frame`:
+/// 1 for a version-1 `Ready` (which had no version field), else its first field. `None` if
+/// the frame is no `Ready` of any version. Decodes in place, like [`decode`].
+///
+/// A version-1 `Ready` is recognised by decoding it completely in the old layout, which never
+/// succeeds on a later `Ready` (one more field after it is left over); only then is the first
+/// field read as the version.
+pub fn ready_protocol(frame: &mut [u8]) -> Option<u16> {
+    #[derive(Deserialize)]
+    enum ReadyV1 {
+        #[allow(dead_code)]
+        Ready { kind: u8, policies: u8, actions: u8, features: u8, inputs: u8, blob_crc: u32 },
+    }
+    let n = cobs_decode_in_place(frame)?;
+    let body = frame.get(..n.checked_sub(4)?)?;
+    let crc = frame.get(n.checked_sub(4)?..n)?;
+    if CRC32.checksum(body).to_le_bytes()
+        != [crc_byte(crc, 0), crc_byte(crc, 1), crc_byte(crc, 2), crc_byte(crc, 3)]
+    {
+        return None;
+    }
+    if let Ok((ReadyV1::Ready { .. }, [])) = postcard::take_from_bytes::<ReadyV1>(body) {
+        return Some(1);
+    }
+    match body.split_first() {
+        Some((0, rest)) => postcard::take_from_bytes::<u16>(rest).ok().map(|(v, _)| v),
+        _ => None,
+    }
 }
 
 /// Encodes `msg` as one frame, delimiter included, into `buf`; returns the bytes used.

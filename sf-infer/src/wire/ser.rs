@@ -67,8 +67,20 @@ impl<T: SerializeTuple> Fields<T> {
         self.0.serialize_element(&Leb128::signed(v))?;
         Ok(self)
     }
+    fn u16(&mut self, v: u16) -> Result<&mut Self, T::Error> {
+        self.0.serialize_element(&Leb128(u64::from(v)))?;
+        Ok(self)
+    }
     fn bool(&mut self, v: bool) -> Result<&mut Self, T::Error> {
         self.0.serialize_element(&v)?;
+        Ok(self)
+    }
+    /// A sequence of bytes: its length as a varint, then the bytes as they are.
+    fn bytes(&mut self, v: &[u8]) -> Result<&mut Self, T::Error> {
+        self.0.serialize_element(&Leb128(v.len() as u64))?;
+        for x in v {
+            self.0.serialize_element(x)?;
+        }
         Ok(self)
     }
     /// A sequence of `i16`: its length as a varint, then each value zig-zag varint encoded.
@@ -108,6 +120,18 @@ impl Serialize for HostMsg {
                 f
             }
             HostMsg::GetStats => message(s, 4)?,
+            HostMsg::BeginUpdate { len, crc, seq } => {
+                let mut f = message(s, 5)?;
+                f.u32(*len)?.u32(*crc)?.u32(*seq)?;
+                f
+            }
+            HostMsg::Chunk { offset, bytes } => {
+                let mut f = message(s, 6)?;
+                f.u32(*offset)?.bytes(bytes)?;
+                f
+            }
+            HostMsg::Commit => message(s, 7)?,
+            HostMsg::Abort => message(s, 8)?,
         };
         f.0.end()
     }
@@ -116,9 +140,10 @@ impl Serialize for HostMsg {
 impl Serialize for DeviceMsg {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         let f = match self {
-            DeviceMsg::Ready { kind, policies, actions, features, inputs, blob_crc } => {
+            DeviceMsg::Ready { protocol, kind, policies, actions, features, inputs, blob_crc, slot_seq } => {
                 let mut f = message(s, 0)?;
-                f.u8(*kind)?.u8(*policies)?.u8(*actions)?.u8(*features)?.u8(*inputs)?.u32(*blob_crc)?;
+                f.u16(*protocol)?.u8(*kind)?.u8(*policies)?.u8(*actions)?.u8(*features)?.u8(*inputs)?;
+                f.u32(*blob_crc)?.u32(*slot_seq)?;
                 f
             }
             DeviceMsg::Pong => message(s, 1)?,
@@ -140,6 +165,16 @@ impl Serialize for DeviceMsg {
             DeviceMsg::Stats { stack_peak_bytes, frames_ok, frames_bad, decisions } => {
                 let mut f = message(s, 5)?;
                 f.u32(*stack_peak_bytes)?.u32(*frames_ok)?.u32(*frames_bad)?.u32(*decisions)?;
+                f
+            }
+            DeviceMsg::Ack { offset } => {
+                let mut f = message(s, 6)?;
+                f.u32(*offset)?;
+                f
+            }
+            DeviceMsg::Committed { slot_seq, blob_crc, task_kept } => {
+                let mut f = message(s, 7)?;
+                f.u32(*slot_seq)?.u32(*blob_crc)?.bool(*task_kept)?;
                 f
             }
         };

@@ -3,6 +3,8 @@
 //! bounds documented in `sf_infer::fixed`.
 #![allow(dead_code, clippy::indexing_slicing, clippy::unwrap_used, clippy::expect_used)]
 
+pub mod nor;
+
 use sf_infer::mlp::{HeadBits, InputQuant, TrunkLayout};
 use sf_infer::writer::{DenseSpec, HiddenSpec, MlpSpec};
 

@@ -1,0 +1,324 @@
+//! Replacing the served model over the serial link, power-safely: the device side of
+//! `BeginUpdate`, `Chunk`, `Commit` and `Abort` (`docs/PROTOCOL.md`), writing a slot of the
+//! model partition (`docs/PARTITION.md`) through the `embedded-storage` [`NorFlash`] trait.
+//!
+//! ```text
+//!            BeginUpdate (erase the slot that is not serving)     Chunk at the next offset
+//!   Idle ───────────────────────────────────────────────► Open ◄──────────────────────┐
+//!    ▲ ▲                                                   │ │ └────────────────────────┘
+//!    │ └── Abort, any error, IDLE_LIMIT idle frames ───────┘ │ Commit, all bytes in:
+//!    │                                                       │ validate the blob, then
+//!    └──────────── Committed (the new slot serves) ◄─────────┘ write the header last
+//! ```
+//!
+//! The invariants that make every interruption safe, which `sf-infer/tests/power_loss.rs`
+//! checks at every write and erase of a whole update:
+//! 1. only the slot that boot would *not* serve is written ([`partition::select`] is run on the
+//!    flash itself at `BeginUpdate`, never trusted from the caller);
+//! 2. its pages are erased first, from the header page up, then the blob is written in address
+//!    order, and the 32 header bytes are written last, only after the whole blob passed the
+//!    checks boot makes ([`partition::validate_blob`]: CRC, [`crate::Model::from_bytes`], the
+//!    firmware's buffers);
+//! 3. the new header's `seq` is above the serving slot's, so once it is complete boot prefers
+//!    the new slot, and until then boot finds the new slot invalid (no magic, a bad header
+//!    CRC, or a bad blob CRC) and serves the old one.
+//!
+//! The update is held in RAM ([`Updater`]): a reset forgets it and the old model serves.
+//! The flash must be readable as memory ([`MappedFlash`]): boot validates a slot in place, and
+//! so does `Commit`.
+
+use embedded_storage::nor_flash::NorFlash;
+
+use crate::blob::CRC32;
+use crate::partition::{self, Buffers, SlotHeader, SlotId, SLOT_HEADER_LEN};
+use crate::wire::HostMsg;
+use crate::{Error, Result};
+
+/// Frames in a row that do not advance an open update (any other request, an unreadable frame)
+/// after which it expires: the device forgets it, and the next `Chunk` or `Commit` is answered
+/// [`Error::UpdateTimeout`]. The device has no clock it could wait on (it sleeps until a byte
+/// arrives), so the timeout counts frames, not time; a reset forgets the update too.
+pub const IDLE_LIMIT: u16 = 64;
+
+/// The largest flash write granularity ([`NorFlash::WRITE_SIZE`]) the updater supports: it
+/// gathers the blob's bytes into writes of this many bytes (the last one padded with erased
+/// `FF` bytes). It divides [`SLOT_HEADER_LEN`], so the blob starts on a write boundary.
+pub const MAX_WRITE: usize = 32;
+
+/// A slot's flash, readable in place as memory, as Cortex-M flash is: `mapped()` is the whole
+/// slot, offset 0 at its first byte, the same offsets [`NorFlash`] erases and writes.
+pub trait MappedFlash: NorFlash {
+    /// The slot's current contents.
+    fn mapped(&self) -> &[u8];
+}
+
+/// The two slots of the partition, each its own flash region (offset 0 at the slot's start).
+#[derive(Debug)]
+pub struct Slots<F> {
+    /// Slot A.
+    pub a: F,
+    /// Slot B.
+    pub b: F,
+}
+
+impl<F: MappedFlash> Slots<F> {
+    /// What boot would serve now: [`partition::select`] on both slots' current bytes.
+    pub fn select(&self, buffers: &Buffers) -> partition::Selection<'_> {
+        partition::select(self.a.mapped(), self.b.mapped(), buffers)
+    }
+
+    fn get_mut(&mut self, id: SlotId) -> &mut F {
+        match id {
+            SlotId::A => &mut self.a,
+            SlotId::B => &mut self.b,
+        }
+    }
+
+    fn get(&self, id: SlotId) -> &F {
+        match id {
+            SlotId::A => &self.a,
+            SlotId::B => &self.b,
+        }
+    }
+}
+
+/// Where an [`Updater`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    /// No update open.
+    Idle,
+    /// No update open: the last one expired, which the next `Chunk` or `Commit` is told once.
+    Expired,
+    /// Receiving the blob for `Updater::target`.
+    Open,
+}
+
+/// What an update message did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Done {
+    /// `BeginUpdate` or `Chunk` succeeded: the next blob offset expected.
+    Ack(u32),
+    /// `Commit` succeeded: `slot` now holds a valid slot with `header`, which boot serves.
+    Committed {
+        /// The slot written.
+        slot: SlotId,
+        /// Its header.
+        header: SlotHeader,
+    },
+    /// `Abort`: no update is open any more.
+    Aborted,
+}
+
+/// The device's update state machine. It owns no flash: each [`Updater::step`] is given the
+/// [`Slots`], so the firmware keeps serving from them between steps.
+#[derive(Debug, Clone)]
+pub struct Updater {
+    phase: Phase,
+    /// The slot being written (while open).
+    target: SlotId,
+    /// The header it gets at `Commit`: the announced seq, length and CRC.
+    header: SlotHeader,
+    /// Blob bytes received (written, or waiting in `pend`).
+    received: u32,
+    /// Received bytes not yet written: the first `pend_len`, fewer than [`MAX_WRITE`].
+    pend: [u8; MAX_WRITE],
+    pend_len: usize,
+    /// Frames in a row that did not advance the open update.
+    idle: u16,
+}
+
+impl Default for Updater {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Updater {
+    /// No update open.
+    pub const fn new() -> Updater {
+        Updater {
+            phase: Phase::Idle,
+            target: SlotId::A,
+            header: SlotHeader { seq: 0, len: 0, blob_crc: 0 },
+            received: 0,
+            pend: [0; MAX_WRITE],
+            pend_len: 0,
+            idle: 0,
+        }
+    }
+
+    /// `true` while an update is open.
+    pub fn is_open(&self) -> bool {
+        self.phase == Phase::Open
+    }
+
+    /// Handles one request. Update messages (`BeginUpdate`, `Chunk`, `Commit`, `Abort`) give
+    /// `Some` with their result; on an error the update is abandoned and the partition is as
+    /// boot finds it: the old model serves. Every other request gives `None` and counts as an
+    /// idle frame ([`Updater::idle_frame`]).
+    pub fn step<F: MappedFlash>(
+        &mut self,
+        slots: &mut Slots<F>,
+        buffers: &Buffers,
+        msg: &HostMsg,
+    ) -> Option<Result<Done>> {
+        let result = match msg {
+            HostMsg::BeginUpdate { len, crc, seq } => {
+                self.phase = Phase::Idle;
+                self.begin(slots, buffers, *len, *crc, *seq)
+            }
+            HostMsg::Chunk { offset, bytes } => self.open().and_then(|()| self.chunk(slots, *offset, bytes)),
+            HostMsg::Commit => self.open().and_then(|()| {
+                self.phase = Phase::Idle;
+                self.commit(slots, buffers)
+            }),
+            HostMsg::Abort => {
+                self.phase = Phase::Idle;
+                Ok(Done::Aborted)
+            }
+            _ => {
+                self.idle_frame();
+                return None;
+            }
+        };
+        if result.is_err() && self.phase == Phase::Open {
+            self.phase = Phase::Idle;
+        }
+        Some(result)
+    }
+
+    /// Counts a frame that did not advance the open update (a request of another kind, or one
+    /// that could not be read); after [`IDLE_LIMIT`] in a row the update expires.
+    pub fn idle_frame(&mut self) {
+        if self.phase == Phase::Open {
+            self.idle = self.idle.saturating_add(1);
+            if self.idle >= IDLE_LIMIT {
+                self.phase = Phase::Expired;
+            }
+        }
+    }
+
+    /// `Ok` if an update is open, else the error for a message that needs one (an expiry is
+    /// reported once).
+    fn open(&mut self) -> Result<()> {
+        match self.phase {
+            Phase::Open => Ok(()),
+            Phase::Expired => {
+                self.phase = Phase::Idle;
+                Err(Error::UpdateTimeout)
+            }
+            Phase::Idle => Err(Error::UpdateNotStarted),
+        }
+    }
+
+    fn begin<F: MappedFlash>(
+        &mut self,
+        slots: &mut Slots<F>,
+        buffers: &Buffers,
+        len: u32,
+        crc: u32,
+        seq: u32,
+    ) -> Result<Done> {
+        let serving = slots.select(buffers).chosen.map(|(id, v)| (id, v.header.seq));
+        let (target, floor) = match serving {
+            Some((SlotId::A, s)) => (SlotId::B, s),
+            Some((SlotId::B, s)) => (SlotId::A, s),
+            None => (SlotId::A, 0),
+        };
+        let seq = match seq {
+            0 => floor.checked_add(1).ok_or(Error::UpdateStale)?,
+            s if s <= floor => return Err(Error::UpdateStale),
+            s => s,
+        };
+        let (write, page) = (F::WRITE_SIZE, F::ERASE_SIZE);
+        if write == 0 || write > MAX_WRITE || MAX_WRITE % write != 0 || page == 0 {
+            return Err(Error::FlashError);
+        }
+        let flash = slots.get_mut(target);
+        let end = (len as usize).checked_add(SLOT_HEADER_LEN).filter(|&e| e <= flash.capacity());
+        let end = end.ok_or(Error::UpdateTooLarge)?;
+        // Erase from the header page up, one page at a time: the header goes first, so the
+        // slot is invalid from the first erase on.
+        let mut from = 0usize;
+        while from < end {
+            let to = from.saturating_add(page);
+            flash.erase(from as u32, to as u32).map_err(|_| Error::FlashError)?;
+            from = to;
+        }
+        *self = Updater {
+            phase: Phase::Open,
+            target,
+            header: SlotHeader { seq, len, blob_crc: crc },
+            received: 0,
+            pend: [0; MAX_WRITE],
+            pend_len: 0,
+            idle: 0,
+        };
+        Ok(Done::Ack(0))
+    }
+
+    /// The flash offset of the next write: the header, then the blob bytes already written.
+    fn written(&self) -> u32 {
+        (SLOT_HEADER_LEN as u32).wrapping_add(self.received).wrapping_sub(self.pend_len as u32)
+    }
+
+    /// Takes one chunk: checks its place, then writes every full [`MAX_WRITE`] block it completes.
+    fn chunk<F: MappedFlash>(&mut self, slots: &mut Slots<F>, offset: u32, bytes: &[u8]) -> Result<Done> {
+        if offset != self.received {
+            return Err(Error::UpdateOutOfOrder);
+        }
+        let room = self.header.len.wrapping_sub(self.received);
+        if bytes.len() > room as usize {
+            return Err(Error::UpdateOverflow);
+        }
+        let flash = slots.get_mut(self.target);
+        for &b in bytes {
+            if let Some(slot) = self.pend.get_mut(self.pend_len) {
+                *slot = b;
+            }
+            self.pend_len += 1;
+            self.received += 1;
+            if self.pend_len >= MAX_WRITE {
+                let at = self.written();
+                flash.write(at, &self.pend).map_err(|_| Error::FlashError)?;
+                self.pend_len = 0;
+            }
+        }
+        self.idle = 0;
+        Ok(Done::Ack(self.received))
+    }
+
+    fn commit<F: MappedFlash>(&mut self, slots: &mut Slots<F>, buffers: &Buffers) -> Result<Done> {
+        let header = self.header;
+        if self.received != header.len {
+            return Err(Error::UpdateIncomplete);
+        }
+        let flash = slots.get_mut(self.target);
+        // The last partial write, padded with erased bytes (which writing leaves erased).
+        let n = self.pend_len.div_ceil(F::WRITE_SIZE).saturating_mul(F::WRITE_SIZE);
+        if n > 0 {
+            let at = self.written();
+            for b in self.pend.iter_mut().skip(self.pend_len) {
+                *b = 0xFF;
+            }
+            let tail = self.pend.get(..n).ok_or(Error::FlashError)?;
+            flash.write(at, tail).map_err(|_| Error::FlashError)?;
+        }
+        self.pend_len = 0;
+        // The blob as it is in flash, checked as boot checks it, before the header exists.
+        let end = SLOT_HEADER_LEN.saturating_add(header.len as usize);
+        let blob = flash.mapped().get(SLOT_HEADER_LEN..end).ok_or(Error::Truncated)?;
+        partition::validate_blob(header, blob, buffers)?;
+        // The header, last: from its last byte on, boot serves this slot.
+        flash.write(0, &header.emit()).map_err(|_| Error::FlashError)?;
+        match partition::validate(slots.get(self.target).mapped(), buffers) {
+            Ok(v) if v.header == header => Ok(Done::Committed { slot: self.target, header }),
+            _ => Err(Error::FlashError),
+        }
+    }
+}
+
+/// The CRC-32 a `BeginUpdate` announces for `blob`: the one the slot header stores.
+pub fn blob_crc(blob: &[u8]) -> u32 {
+    CRC32.checksum(blob)
+}
