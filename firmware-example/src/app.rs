@@ -1,4 +1,5 @@
-//! The protocol loop: frames in, GPI decisions out (spec: `docs/PROTOCOL.md`).
+//! The protocol loop: frames in, GPI decisions out (spec: `docs/PROTOCOL.md`), and model
+//! updates over the same link (`sf_infer::update`, `docs/PARTITION.md`).
 //!
 //! Written against `embedded_io` only, so a real HAL UART replaces the QEMU one without
 //! touching this file. All working memory is here, sized at build time for the largest model the
@@ -7,7 +8,10 @@
 
 use embedded_io::{Read, Write};
 use sf_infer::partition::Buffers;
-use sf_infer::wire::{decode, encode, DeviceMsg, FrameReader, HostMsg, Push, MAX_FRAME, SEQ_UNKNOWN};
+use sf_infer::update::{Done, MappedFlash, Slots, Updater};
+use sf_infer::wire::{
+    decode, encode, DeviceMsg, FrameReader, HostMsg, Push, MAX_FRAME, PROTOCOL_VERSION, SEQ_UNKNOWN,
+};
 use sf_infer::{Error, FoldedTask, Input, Model, Scratch};
 
 #[cfg(feature = "f32-baseline")]
@@ -20,8 +24,9 @@ include!(concat!(env!("OUT_DIR"), "/model_dims.rs"));
 pub const BUFFERS: Buffers =
     Buffers { scratch_width: SCRATCH_W, fold_values: FOLD_V, fold_rows: FOLD_R, frame: MAX_FRAME };
 
-/// The model to serve and its blob, or why there is none.
-pub type Found = Result<(Model<'static>, &'static [u8]), Error>;
+/// The model to serve, its blob and its slot's sequence number (0 when embedded), or why
+/// there is none.
+pub type Found = Result<(Model<'static>, &'static [u8], u32), Error>;
 
 /// Counters reported by `GetStats`.
 #[derive(Default)]
@@ -37,6 +42,18 @@ pub trait Platform {
     fn measure<T>(&mut self, f: impl FnOnce() -> T) -> (T, u32);
     /// The deepest stack use so far, in bytes.
     fn stack_peak_bytes(&self) -> u32;
+    /// The flash of one slot.
+    type Flash: MappedFlash;
+    /// Both slots, writable, if this build takes updates over the link.
+    fn slots(&mut self) -> Option<&mut Slots<Self::Flash>>;
+    /// Boot's choice of model, made again on the partition as it is now.
+    fn find_model(&self) -> Found;
+}
+
+/// What serves: the model, and whether `folded` holds a task for it.
+struct Serving {
+    model: Option<Model<'static>>,
+    task_set: bool,
 }
 
 fn send<U: Write>(uart: &mut U, msg: &DeviceMsg) {
@@ -59,8 +76,8 @@ pub fn serve<U: Read + Write, P: Platform>(found: Found, uart: &mut U, platform:
     let mut reader = FrameReader::<MAX_FRAME>::new();
     let mut counters = Counters::default();
     let model = match found {
-        Ok((m, blob)) => {
-            send(uart, &ready(&m, blob));
+        Ok((m, blob, slot_seq)) => {
+            send(uart, &ready(&m, blob, slot_seq));
             Some(m)
         }
         Err(e) => {
@@ -68,6 +85,8 @@ pub fn serve<U: Read + Write, P: Platform>(found: Found, uart: &mut U, platform:
             None
         }
     };
+    let mut serving = Serving { model, task_set: false };
+    let mut updater = Updater::new();
     let mut folded = FoldedTask::<FOLD_V, FOLD_R>::new();
     let mut scratch = Scratch::<SCRATCH_W>::new();
     let mut folded_mode = true;
@@ -80,16 +99,30 @@ pub fn serve<U: Read + Write, P: Platform>(found: Found, uart: &mut U, platform:
         }
         let reply = match reader.push(byte[0]) {
             Push::Pending => continue,
-            Push::Overflow => Err((SEQ_UNKNOWN, Error::FrameOverflow)),
+            Push::Overflow => {
+                updater.idle_frame();
+                Err((SEQ_UNKNOWN, Error::FrameOverflow))
+            }
             Push::Frame(frame) => match decode::<HostMsg>(frame) {
-                Err(e) => Err((SEQ_UNKNOWN, e)),
-                Ok(msg) => match &model {
-                    None if matches!(msg, HostMsg::Ping) => Ok(DeviceMsg::Pong),
-                    None => Err((seq_of(&msg), Error::NoModel)),
-                    Some(m) => {
-                        handle(m, msg, &mut folded, &mut scratch, &mut folded_mode, &mut counters, platform)
+                Err(e) => {
+                    // A corrupt chunk ends here (the frame's CRC): it is not written, and the
+                    // host sends it again at the same offset.
+                    updater.idle_frame();
+                    Err((SEQ_UNKNOWN, e))
+                }
+                Ok(msg) if is_update(&msg) => update(&msg, &mut updater, &mut serving, &mut folded, platform),
+                Ok(msg) => {
+                    updater.idle_frame();
+                    match &serving.model {
+                        None if matches!(msg, HostMsg::Ping) => Ok(DeviceMsg::Pong),
+                        None => Err((seq_of(&msg), Error::NoModel)),
+                        Some(m) => {
+                            let task_set = &mut serving.task_set;
+                            let (s, mode, c) = (&mut scratch, &mut folded_mode, &mut counters);
+                            handle(m, msg, &mut folded, task_set, s, mode, c, platform)
+                        }
                     }
-                },
+                }
             },
         };
         match reply {
@@ -105,23 +138,71 @@ pub fn serve<U: Read + Write, P: Platform>(found: Found, uart: &mut U, platform:
     }
 }
 
-fn ready(m: &Model<'_>, blob: &[u8]) -> DeviceMsg {
-    let n = blob.len();
-    let crc = match blob.get(n.saturating_sub(4)..) {
+/// The blob's own CRC, its last four bytes (what `Ready` reports).
+fn own_crc(blob: &[u8]) -> u32 {
+    match blob.get(blob.len().saturating_sub(4)..) {
         Some(&[a, b, c, d]) => u32::from_le_bytes([a, b, c, d]),
         _ => 0,
-    };
+    }
+}
+
+fn ready(m: &Model<'_>, blob: &[u8], slot_seq: u32) -> DeviceMsg {
+    let crc = own_crc(blob);
     let inputs = match m {
         Model::Mlp(mlp) => mlp.inputs(),
         Model::Tabular(_) => 0,
     };
     DeviceMsg::Ready {
+        protocol: PROTOCOL_VERSION,
         kind: m.kind().code(),
         policies: m.policies() as u8,
         actions: m.actions() as u8,
         features: m.features() as u8,
         inputs: inputs as u8,
         blob_crc: crc,
+        slot_seq,
+    }
+}
+
+fn is_update(msg: &HostMsg) -> bool {
+    matches!(msg, HostMsg::BeginUpdate { .. } | HostMsg::Chunk { .. } | HostMsg::Commit | HostMsg::Abort)
+}
+
+/// One update message. After a `Commit` the model is chosen again as at boot (which must give
+/// the slot just written), and the task is folded again for it if its dims and `w` format are
+/// the old model's; otherwise the task is dropped (`task_kept: false`, `Observe` answers
+/// `NoTask` until the next `SetTask`).
+fn update<P: Platform>(
+    msg: &HostMsg,
+    updater: &mut Updater,
+    serving: &mut Serving,
+    folded: &mut FoldedTask<FOLD_V, FOLD_R>,
+    platform: &mut P,
+) -> Reply {
+    let Some(slots) = platform.slots() else { return Err((SEQ_UNKNOWN, Error::UpdateUnsupported)) };
+    let done = match updater.step(slots, &BUFFERS, msg) {
+        Some(Ok(done)) => done,
+        Some(Err(e)) => return Err((SEQ_UNKNOWN, e)),
+        None => return Err((SEQ_UNKNOWN, Error::FrameMalformed)),
+    };
+    match done {
+        Done::Ack(offset) => Ok(DeviceMsg::Ack { offset }),
+        Done::Aborted => Ok(DeviceMsg::Pong),
+        Done::Committed { header, .. } => {
+            let (model, blob, slot_seq) = match platform.find_model() {
+                Ok(found) if found.2 == header.seq => found,
+                _ => return Err((SEQ_UNKNOWN, Error::FlashError)),
+            };
+            let old = serving.model.replace(model);
+            let same_w = old
+                .is_some_and(|o| o.features() == model.features() && o.w_frac_bits() == model.w_frac_bits());
+            let task = folded.task().copied().filter(|_| serving.task_set && same_w);
+            serving.task_set = match task {
+                Some(t) => model.fold_task(&t, folded).is_ok(),
+                None => false,
+            };
+            Ok(DeviceMsg::Committed { slot_seq, blob_crc: own_crc(blob), task_kept: serving.task_set })
+        }
     }
 }
 
@@ -134,10 +215,12 @@ fn seq_of(msg: &HostMsg) -> u32 {
 
 type Reply = Result<DeviceMsg, (u32, Error)>;
 
+#[allow(clippy::too_many_arguments)]
 fn handle<P: Platform>(
     model: &Model<'static>,
     msg: HostMsg,
     folded: &mut FoldedTask<FOLD_V, FOLD_R>,
+    task_set: &mut bool,
     scratch: &mut Scratch<SCRATCH_W>,
     folded_mode: &mut bool,
     counters: &mut Counters,
@@ -160,8 +243,11 @@ fn handle<P: Platform>(
             // On error `folded` keeps the previous task (sf-infer checks before writing).
             let (result, ticks) = platform.measure(|| model.fold_task(&task, folded));
             result.map_err(|e| (SEQ_UNKNOWN, e))?;
+            *task_set = true;
             Ok(DeviceMsg::TaskSet { ticks })
         }
+        // After an update to a model of other dims, `folded` still holds the old model's task.
+        HostMsg::Observe { seq, .. } if !*task_set => Err((seq, Error::NoTask)),
         HostMsg::Observe { seq, obs } => {
             let input = match model {
                 // A tabular model takes the state index as the single observation value.
@@ -191,6 +277,10 @@ fn handle<P: Platform>(
             let d = decision.map_err(|e| (seq, e))?;
             counters.decisions = counters.decisions.wrapping_add(1);
             Ok(DeviceMsg::Action { seq, action: d.action, policy: d.policy, q: d.q, ticks })
+        }
+        // `serve` hands update messages to `update`.
+        HostMsg::BeginUpdate { .. } | HostMsg::Chunk { .. } | HostMsg::Commit | HostMsg::Abort => {
+            Err((SEQ_UNKNOWN, Error::FrameMalformed))
         }
     }
 }

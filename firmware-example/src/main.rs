@@ -11,6 +11,10 @@
 //! (`docs/PARTITION.md`, [`sf_infer::partition`]) against its own buffers and serves the valid
 //! one with the highest sequence number; with none it reports why and answers `NoModel`. A
 //! build with `SF_BLOB` set embeds that blob instead (validated the same way).
+//!
+//! On the boards whose slots it can program (`board::flash`: the MPS2's SSRAM, and the
+//! micro:bit's NVMC with the `update` feature) the host can replace the model over the link
+//! (`sf-train update`); other builds answer the update messages with `UpdateUnsupported`.
 #![no_std]
 #![no_main]
 #![deny(unsafe_code)]
@@ -34,7 +38,7 @@ fn find_model() -> app::Found {
     let (a, b) = board::slots::slots();
     let sel = sf_infer::partition::select(a, b, &app::BUFFERS);
     match sel.chosen {
-        Some((_, slot)) => Ok((slot.model, slot.blob)),
+        Some((_, slot)) => Ok((slot.model, slot.blob, slot.header.seq)),
         None => Err(sel.boot_error()),
     }
 }
@@ -44,13 +48,68 @@ fn find_model() -> app::Found {
 fn find_model() -> app::Found {
     let model = sf_infer::Model::from_bytes(BLOB)?;
     sf_infer::partition::check_fits(&model, &app::BUFFERS)?;
-    Ok((model, BLOB))
+    Ok((model, BLOB, 0))
 }
 
-/// Ticks and stack measurement from the board, for the protocol loop.
+/// The slots' flash, on the boards that can program it (and a build that reads the partition).
+#[cfg(sf_update)]
+mod updates {
+    pub type Flash = crate::board::flash::SlotFlash;
+    pub type Slots = Option<sf_infer::update::Slots<Flash>>;
+    pub fn slots() -> Slots {
+        Some(crate::board::slots::flash())
+    }
+}
+
+/// No programmable slots: every update message is answered `UpdateUnsupported`.
+#[cfg(not(sf_update))]
+mod updates {
+    pub type Flash = NoFlash;
+    pub type Slots = Option<sf_infer::update::Slots<Flash>>;
+    pub fn slots() -> Slots {
+        None
+    }
+
+    /// A flash that is never made (`slots()` is `None`); only its type is used.
+    pub enum NoFlash {}
+
+    impl embedded_storage::nor_flash::ErrorType for NoFlash {
+        type Error = embedded_storage::nor_flash::NorFlashErrorKind;
+    }
+
+    impl embedded_storage::nor_flash::ReadNorFlash for NoFlash {
+        const READ_SIZE: usize = 1;
+        fn read(&mut self, _: u32, _: &mut [u8]) -> Result<(), Self::Error> {
+            match *self {}
+        }
+        fn capacity(&self) -> usize {
+            match *self {}
+        }
+    }
+
+    impl embedded_storage::nor_flash::NorFlash for NoFlash {
+        const WRITE_SIZE: usize = 1;
+        const ERASE_SIZE: usize = 1;
+        fn erase(&mut self, _: u32, _: u32) -> Result<(), Self::Error> {
+            match *self {}
+        }
+        fn write(&mut self, _: u32, _: &[u8]) -> Result<(), Self::Error> {
+            match *self {}
+        }
+    }
+
+    impl sf_infer::update::MappedFlash for NoFlash {
+        fn mapped(&self) -> &[u8] {
+            match *self {}
+        }
+    }
+}
+
+/// Ticks, stack measurement and the slots from the board, for the protocol loop.
 struct Platform {
     ticks: board::Ticks,
     stack: fn() -> usize,
+    slots: updates::Slots,
 }
 
 impl app::Platform for Platform {
@@ -62,11 +121,21 @@ impl app::Platform for Platform {
     fn stack_peak_bytes(&self) -> u32 {
         u32::try_from((self.stack)()).unwrap_or(u32::MAX)
     }
+
+    type Flash = updates::Flash;
+
+    fn slots(&mut self) -> Option<&mut sf_infer::update::Slots<updates::Flash>> {
+        self.slots.as_mut()
+    }
+
+    fn find_model(&self) -> app::Found {
+        find_model()
+    }
 }
 
 #[entry]
 fn main() -> ! {
     let Board { mut uart, ticks } = Board::init();
-    let mut platform = Platform { ticks, stack: board::stack_peak_bytes };
+    let mut platform = Platform { ticks, stack: board::stack_peak_bytes, slots: updates::slots() };
     app::serve(find_model(), &mut uart, &mut platform)
 }

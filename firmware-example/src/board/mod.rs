@@ -16,6 +16,9 @@
 use core::fmt;
 use core::ptr;
 
+#[cfg(any(feature = "board-mps2-an386", feature = "board-microbit"))]
+#[allow(dead_code)]
+pub mod flash;
 pub mod slots;
 mod stack;
 mod ticks;

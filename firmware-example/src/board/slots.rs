@@ -25,3 +25,21 @@ pub fn slots() -> (&'static [u8], &'static [u8]) {
     // the bytes are valid and unchanging for 'static.
     unsafe { (slice::from_raw_parts(a, len), slice::from_raw_parts(b, len)) }
 }
+
+/// Both slots as flash the update can program (`board::flash`), on the boards that have one.
+#[cfg(any(feature = "board-mps2-an386", feature = "board-microbit"))]
+#[allow(dead_code)]
+pub fn flash() -> sf_infer::update::Slots<super::flash::SlotFlash> {
+    let len = ptr::addr_of!(_sf_slot_len) as usize;
+    let (a, b) = (ptr::addr_of!(_sf_slot_a) as usize, ptr::addr_of!(_sf_slot_b) as usize);
+    // SAFETY: memory.x makes both regions slots of the partition, page-aligned, outside the
+    // firmware; the board's `flash::program` programs them, and nothing else writes them. The
+    // update writes only the slot that is not serving (sf_infer::update), so the `'static`
+    // slices of `slots()` that a served model borrows are never written while in use.
+    unsafe {
+        sf_infer::update::Slots {
+            a: super::flash::SlotFlash::new(a, len),
+            b: super::flash::SlotFlash::new(b, len),
+        }
+    }
+}
