@@ -97,7 +97,9 @@ fn every_cut<const W: usize, const E: usize>(slot_len: usize, old: &[u8], new: &
             assert_eq!(committed, cut == Cut::After(ops), "{cut:?}: commit succeeded iff nothing was cut");
             // Reboot.
             power.borrow_mut().restore();
-            let (id, blob) = served(&slots).unwrap_or_else(|| panic!("{cut:?}: no model serves"));
+            let serving = served(&slots);
+            assert!(serving.is_some(), "{cut:?}: no model serves");
+            let (id, blob) = serving.unwrap();
             if blob == new {
                 assert_eq!(id, SlotId::B, "{cut:?}");
                 new_serving += 1;

@@ -67,6 +67,8 @@ enum Command {
     /// A model as a flash image of a partition slot (Intel HEX, raw binary or UF2), optionally
     /// with the firmware.
     Image(commands::image::ImageCli),
+    /// Replace the model of a running device over its serial link (a real port, or QEMU).
+    Update(commands::update::UpdateCli),
     /// Show what blobs hold and cost; exits non-zero if any is invalid.
     Inspect {
         /// Blob files.
@@ -121,6 +123,7 @@ fn main() -> ExitCode {
         Command::Inspect { files, json } => commands::export::inspect(&files, json),
         Command::Hil(a) => commands::hil::hil(&a),
         Command::Image(a) => commands::image::image(&a),
+        Command::Update(a) => commands::update::update(&a),
         Command::Sweep(a) => commands::sweep::sweep(&a),
     };
     match result {

@@ -38,6 +38,7 @@ fn options(board: Board, elf: PathBuf, faults: Vec<Fault>) -> HilOptions {
         golden: Some(golden),
         faults,
         timeout: Duration::from_secs(20),
+        update: None,
     }
 }
 

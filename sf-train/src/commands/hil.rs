@@ -99,6 +99,7 @@ pub fn hil(a: &HilCli) -> anyhow::Result<ExitCode> {
         golden,
         faults: Vec::new(),
         timeout: Duration::from_millis(a.timeout_ms),
+        update: None,
     })?;
     if a.json {
         println!("{}", serde_json::to_string(&report)?);

@@ -8,6 +8,7 @@ pub mod progress;
 pub mod reacher;
 pub mod sweep;
 pub mod tabular;
+pub mod update;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -178,6 +179,7 @@ pub fn demo(
         golden: Some(golden),
         faults: Vec::new(),
         timeout: std::time::Duration::from_secs(10),
+        update: None,
     })?;
     hil::print_report(&h);
     summary.push((

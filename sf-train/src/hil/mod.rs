@@ -7,6 +7,7 @@
 //! - [`link`]: the UART of a running QEMU; `session`: requests and their answers over it;
 //! - [`faults`]: what the host injects into the link;
 //! - [`image`]: the model partition's flash images (HEX, bin, UF2);
+//! - [`update`]: replacing the model over the link (`sf-train update`, and between tasks here);
 //! - [`report`]: what a run measured; [`elf`], [`instructions`]: sizes and costs behind it;
 //! - [`run`] (here): the lockstep loop itself.
 
@@ -18,7 +19,8 @@ pub mod image;
 pub mod instructions;
 pub mod link;
 pub mod report;
-mod session;
+pub mod session;
+pub mod update;
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -40,7 +42,7 @@ use crate::quant::{obs_fixed, w_fixed};
 use crate::reacher::config::{ReacherConfig, ACTIONS, FEATURES};
 use crate::reacher::env::Reacher;
 use crate::reacher::rollout::{Constants, Rollout, StepRecord};
-use link::Link;
+use link::{Incoming, Link};
 use session::Session;
 
 /// What to run.
@@ -71,12 +73,17 @@ pub struct HilOptions {
     pub faults: Vec<Fault>,
     /// How long to wait for each answer.
     pub timeout: Duration,
+    /// After the episodes of task `.0`, update the device to blob `.1` over the link (with the
+    /// interruption `.2`); the tasks after it are checked against the model the device then
+    /// serves: the new one if it committed, the old one if not.
+    pub update: Option<(usize, Vec<u8>, update::Interrupt)>,
 }
 /// Runs the HIL loop.
 pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
     let started = Instant::now();
-    let model = Model::from_bytes(&o.blob).map_err(|e| anyhow::anyhow!("blob: {e}"))?;
-    let frac = model.obs_frac_bits().context("HIL needs an MLP blob")?;
+    let mut model = Model::from_bytes(&o.blob).map_err(|e| anyhow::anyhow!("blob: {e}"))?;
+    let mut frac = model.obs_frac_bits().context("HIL needs an MLP blob")?;
+    let mut serving: &[u8] = &o.blob;
     anyhow::ensure!(
         model.features() == FEATURES && model.actions() == ACTIONS,
         "blob is not a reacher model"
@@ -92,7 +99,8 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
     let ready = s.expect("Ready");
     drop(slot_file);
     match ready? {
-        DeviceMsg::Ready { blob_crc, .. } => {
+        DeviceMsg::Ready { blob_crc, protocol, .. } => {
+            anyhow::ensure!(protocol == sf_infer::wire::PROTOCOL_VERSION, Incoming::protocol_error(protocol));
             let crc = crate::quant::golden::blob_crc(&o.blob);
             anyhow::ensure!(blob_crc == crc, "device runs blob {blob_crc:08x}, host has {crc:08x}");
         }
@@ -107,6 +115,7 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
     let mut tasks = Vec::new();
     let mut returns_equal = true;
     let mut trajectories = Vec::new();
+    let mut update_report = None;
     let mut env = Reacher::new(o.reacher.clone()).map_err(anyhow::Error::msg)?;
     let mut phi = [0.0; FEATURES];
     for (ti, w) in o.tasks.iter().enumerate() {
@@ -181,13 +190,28 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
         }
         let n = o.episodes.max(1) as f64;
         tasks.push(TaskResult { w: w.clone(), r#return: dev_sum / n, host_return: host_sum / n });
+        if let Some((after, blob, interrupt)) = &o.update {
+            if *after == ti {
+                let r = update::send_update(&mut s.link, blob, 0, o.timeout, *interrupt)?;
+                if r.slot_seq.is_some() {
+                    model = Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("update blob: {e}"))?;
+                    frac = model.obs_frac_bits().context("HIL needs an MLP blob")?;
+                    serving = blob;
+                    anyhow::ensure!(
+                        r.blob_crc == Some(crate::quant::golden::blob_crc(blob)),
+                        "the device committed another blob"
+                    );
+                }
+                update_report = Some(r);
+            }
+        }
     }
 
     // Golden vectors on the device: folded, then unfolded (which also times the unfolded path).
     let (mut golden_checked, mut golden_mismatches) = (0, 0);
     if let Some(g) = &o.golden {
         anyhow::ensure!(
-            g.blob_crc == crate::quant::golden::blob_crc(&o.blob),
+            g.blob_crc == crate::quant::golden::blob_crc(serving),
             "golden vectors are for another blob"
         );
         for folded_mode in [true, false] {
@@ -239,6 +263,7 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
         faults_injected: injected,
         wall_seconds: started.elapsed().as_secs_f64(),
         trajectories,
+        update: update_report,
     })
 }
 

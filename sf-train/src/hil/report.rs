@@ -88,4 +88,6 @@ pub struct HilReport {
     /// The first device-driven episode of each task, for pictures.
     #[serde(skip)]
     pub trajectories: Vec<crate::reacher::rollout::Rollout>,
+    /// The update between tasks, if one was asked for.
+    pub update: Option<super::update::UpdateReport>,
 }

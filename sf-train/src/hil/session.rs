@@ -8,7 +8,7 @@ use sf_infer::wire::{DeviceMsg, HostMsg};
 use super::link::{Incoming, Link};
 
 /// The host's side of the link, with what went wrong so far.
-pub(super) struct Session {
+pub struct Session {
     pub(super) link: Link,
     pub(super) timeout: Duration,
     pub(super) timeouts: usize,
@@ -16,8 +16,13 @@ pub(super) struct Session {
 }
 
 impl Session {
+    /// A session on `link` that waits `timeout` for each answer.
+    pub fn new(link: Link, timeout: Duration) -> Session {
+        Session { link, timeout, timeouts: 0, errors: Vec::new() }
+    }
+
     /// The next message that is not an `Error`; errors are counted.
-    pub(super) fn expect(&mut self, what: &str) -> anyhow::Result<DeviceMsg> {
+    pub fn expect(&mut self, what: &str) -> anyhow::Result<DeviceMsg> {
         let deadline = Instant::now() + self.timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
@@ -31,6 +36,7 @@ impl Session {
                 }
                 Some(Incoming::Msg(m)) => return Ok(m),
                 Some(Incoming::BadFrame(e)) => anyhow::bail!("the device sent an unreadable frame ({e})"),
+                Some(Incoming::OtherProtocol(v)) => return Err(Incoming::protocol_error(v)),
             }
         }
     }
