@@ -18,6 +18,8 @@
 #![no_std]
 #![no_main]
 #![deny(unsafe_code)]
+// A `flash-selftest` build runs the flash check instead of the protocol loop.
+#![cfg_attr(feature = "flash-selftest", allow(dead_code, unused))]
 
 mod app;
 #[cfg(feature = "f32-baseline")]
@@ -137,5 +139,17 @@ impl app::Platform for Platform {
 fn main() -> ! {
     let Board { mut uart, ticks } = Board::init();
     let mut platform = Platform { ticks, stack: board::stack_peak_bytes, slots: updates::slots() };
+    // Feature `flash-selftest`: check the slots' NorFlash on slot B, then end QEMU with the
+    // result as its exit status (0: every check passed).
+    #[cfg(all(sf_update, feature = "flash-selftest"))]
+    {
+        let _ = &mut uart;
+        match platform.slots.as_mut().map(|s| board::flash::selftest(&mut s.b)) {
+            Some(Ok(())) => board::exit(0),
+            Some(Err(step)) => board::exit(u32::from(step)),
+            None => board::exit(255),
+        }
+    }
+    #[cfg(not(all(sf_update, feature = "flash-selftest")))]
     app::serve(find_model(), &mut uart, &mut platform)
 }

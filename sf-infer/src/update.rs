@@ -231,7 +231,7 @@ impl Updater {
             s => s,
         };
         let (write, page) = (F::WRITE_SIZE, F::ERASE_SIZE);
-        if write == 0 || write > MAX_WRITE || MAX_WRITE % write != 0 || page == 0 {
+        if write == 0 || write > MAX_WRITE || !MAX_WRITE.is_multiple_of(write) || page == 0 {
             return Err(Error::FlashError);
         }
         let flash = slots.get_mut(target);

@@ -194,3 +194,45 @@ mod program {
         }
     }
 }
+
+/// The NorFlash contract of [`SlotFlash`] on the board it runs on (feature `flash-selftest`,
+/// run by `tests/tests/update.rs` under QEMU): erase sets whole pages to `FF` and stops at the
+/// page boundary, a write programs whole words and can only clear bits (NOR), and misaligned
+/// or out-of-range requests are refused. It uses (and erases) the first two pages of `f`.
+/// `Err(step)` names the first check that failed.
+#[cfg(feature = "flash-selftest")]
+pub fn selftest(f: &mut SlotFlash) -> Result<(), u8> {
+    let len = f.capacity();
+    let ok = |c: bool, step: u8| if c { Ok(()) } else { Err(step) };
+    fn bytes<const N: usize>(f: &SlotFlash, from: usize) -> Option<[u8; N]> {
+        let mut out = [0u8; N];
+        out.copy_from_slice(f.mapped().get(from..from + N)?);
+        Some(out)
+    }
+    ok(len >= 2 * PAGE && len.is_multiple_of(PAGE), 1)?;
+    ok(f.erase(0, 2 * PAGE as u32).is_ok(), 2)?;
+    ok(f.mapped().get(..2 * PAGE).is_some_and(|b| b.iter().all(|&x| x == 0xFF)), 3)?;
+    ok(f.write(4, &[0x78, 0x56, 0x34, 0x12]).is_ok(), 4)?;
+    ok(
+        bytes::<12>(f, 0) == Some([0xFF, 0xFF, 0xFF, 0xFF, 0x78, 0x56, 0x34, 0x12, 0xFF, 0xFF, 0xFF, 0xFF]),
+        5,
+    )?;
+    // NOR: a second write only clears bits.
+    ok(f.write(4, &[0x00, 0xFF, 0xF0, 0xFF]).is_ok(), 6)?;
+    ok(bytes::<4>(f, 4) == Some([0x00, 0x56, 0x30, 0x12]), 7)?;
+    let mut r = [0u8; 4];
+    ok(f.read(4, &mut r).is_ok() && r == [0x00, 0x56, 0x30, 0x12], 8)?;
+    // A page erase stops at its boundary.
+    ok(f.write(PAGE as u32, &[1, 2, 3, 4]).is_ok(), 9)?;
+    ok(f.erase(0, PAGE as u32).is_ok(), 10)?;
+    ok(f.mapped().get(..PAGE).is_some_and(|b| b.iter().all(|&x| x == 0xFF)), 11)?;
+    ok(bytes::<4>(f, PAGE) == Some([1, 2, 3, 4]), 12)?;
+    // Refusals.
+    ok(f.write(2, &[0; 4]) == Err(FlashError::NotAligned), 13)?;
+    ok(f.write(4, &[0; 3]) == Err(FlashError::NotAligned), 14)?;
+    ok(f.write(len as u32, &[0; 4]) == Err(FlashError::OutOfBounds), 15)?;
+    ok(f.erase(512, PAGE as u32) == Err(FlashError::NotAligned), 16)?;
+    ok(f.erase(0, (len + PAGE) as u32) == Err(FlashError::OutOfBounds), 17)?;
+    ok(f.erase(0, 2 * PAGE as u32).is_ok(), 18)?;
+    Ok(())
+}

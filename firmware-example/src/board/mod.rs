@@ -211,6 +211,24 @@ pub fn halt() -> ! {
     cortex_m::asm::udf()
 }
 
+/// Ends QEMU (semihosting SYS_EXIT_EXTENDED) with exit status `code`; elsewhere it traps.
+#[cfg(feature = "flash-selftest")]
+pub fn exit(code: u32) -> ! {
+    // The block SYS_EXIT_EXTENDED (0x20) reads: ADP_Stopped_ApplicationExit, then the status.
+    let block = [0x2_0026u32, code];
+    // SAFETY: a semihosting request that only reads `block`; without a semihosting host BKPT
+    // escalates to HardFault, whose default handler loops.
+    unsafe {
+        core::arch::asm!(
+            "bkpt 0xab",
+            in("r0") 0x20u32,
+            in("r1") block.as_ptr(),
+            options(nostack, preserves_flags)
+        );
+    }
+    cortex_m::asm::udf()
+}
+
 /// The panic handler: no formatting, no message; it just stops (see [`halt`]).
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo) -> ! {
