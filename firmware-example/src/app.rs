@@ -172,6 +172,10 @@ fn is_update(msg: &HostMsg) -> bool {
 /// the slot just written), and the task is folded again for it if its dims and `w` format are
 /// the old model's; otherwise the task is dropped (`task_kept: false`, `Observe` answers
 /// `NoTask` until the next `SetTask`).
+///
+/// Not inlined: its frame (a model, headers, the update's flash calls) is then on the stack only
+/// while an update message is handled, not under every decision in `serve`.
+#[inline(never)]
 fn update<P: Platform>(
     msg: &HostMsg,
     updater: &mut Updater,

@@ -76,6 +76,15 @@ fn m4f_updated_between_tasks_decides_bit_exact_with_the_new_model() {
     );
     // The second task ran on the new model, checked decision by decision against the host.
     assert_eq!((r.decisions, r.mismatches), (200, 0));
+    // The stack peak includes the update's path; the board's RAM ceiling still holds.
+    println!(
+        "M4F with an update: flash {} B, RAM {} B (stack peak {} B)",
+        r.flash_bytes, r.ram_bytes, r.stack_peak_bytes
+    );
+    let budgets: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(repo("firmware-example/budgets.json")).unwrap())
+            .unwrap();
+    assert!(r.ram_bytes <= budgets["mps2-an386"]["ram_bytes"].as_u64().unwrap(), "RAM {} B", r.ram_bytes);
     assert!(r.bit_exact && r.timeouts == 0);
 }
 
