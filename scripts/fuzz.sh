@@ -2,7 +2,7 @@
 # Fuzzes sf-infer with cargo-fuzz (libFuzzer, nightly, AddressSanitizer): each target for
 # SECONDS (default 60, the CI smoke run; the recorded runs in bench/results/fuzz.md used 600).
 #
-#   scripts/fuzz.sh [SECONDS] [TARGET...]     targets: blob_parser frame_decoder gpi (default: all)
+#   scripts/fuzz.sh [SECONDS] [TARGET...]     targets: blob_parser frame_decoder gpi update (default: all)
 #
 # Installs what it needs (the nightly toolchain, cargo-fuzz from crates.io), writes the seed
 # corpora (fuzz/examples/seed_corpus.rs: the shipped models/*.sfb and frames of every message
@@ -16,7 +16,7 @@ cd "$(dirname "$0")/../fuzz"
 secs=${1:-60}
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(blob_parser frame_decoder gpi)
+[ ${#targets[@]} -gt 0 ] || targets=(blob_parser frame_decoder gpi update)
 
 rustup toolchain list | grep -q '^nightly' || rustup toolchain install nightly --profile minimal
 cargo +nightly fuzz --version >/dev/null 2>&1 || cargo install cargo-fuzz --locked

@@ -5,7 +5,8 @@
 # sf-infer (default features: what a device links) on black-boxed inputs: the blob parser
 # (`Model::from_bytes`, `BlobView`), `gpi`, `q_values`, task folding (`fold_task`,
 # `gpi_folded`, `q_values_folded`), every accessor, `Task`, the integer kernels of `fixed`, and
-# the wire protocol (`FrameReader::push`, `decode`, `encode`). Its panic handler calls
+# the wire protocol (`FrameReader::push`, `decode`, `encode`, `ready_protocol`) and the update
+# state machine (`update::Updater::step` on a RAM flash with the firmware's geometry). Its panic handler calls
 # `sf_infer_panic_path_reachable`, a symbol defined nowhere. Built with fat LTO, one codegen
 # unit and panic = "abort", the handler survives, and the link fails, exactly when some panic
 # (bounds check, unwrap, division by zero, slice length assertion, ...) is not proved dead by

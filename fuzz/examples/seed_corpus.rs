@@ -72,14 +72,29 @@ fn frames() -> Vec<Vec<u8>> {
         HostMsg::Observe { seq: u32::MAX, obs: v(&[i16::MAX; 64]) },
         HostMsg::SetMode { folded: false },
         HostMsg::GetStats,
+        HostMsg::BeginUpdate { len: 37_256, crc: 0x1234_5678, seq: 0 },
+        HostMsg::Chunk { offset: 128, bytes: heapless::Vec::from_slice(&[0, 1, 0xFF, 0x7F]).unwrap() },
+        HostMsg::Commit,
+        HostMsg::Abort,
     ];
     let device = [
-        DeviceMsg::Ready { kind: 1, policies: 4, actions: 9, features: 12, inputs: 6, blob_crc: 0x985c_3eeb },
+        DeviceMsg::Ready {
+            protocol: 2,
+            kind: 1,
+            policies: 4,
+            actions: 9,
+            features: 12,
+            inputs: 6,
+            blob_crc: 0x985c_3eeb,
+            slot_seq: 1,
+        },
         DeviceMsg::Pong,
         DeviceMsg::TaskSet { ticks: 123_456 },
         DeviceMsg::Action { seq: 7, action: 8, policy: 3, q: -(1 << 40), ticks: 9_999_999 },
         DeviceMsg::Error { seq: 0, code: 30 },
         DeviceMsg::Stats { stack_peak_bytes: 1500, frames_ok: 1, frames_bad: 2, decisions: 3 },
+        DeviceMsg::Ack { offset: 128 },
+        DeviceMsg::Committed { slot_seq: 2, blob_crc: 0x985c_3eeb, task_kept: true },
     ];
     let mut buf = [0u8; MAX_FRAME];
     let mut out: Vec<Vec<u8>> = host.iter().map(|m| encode(m, &mut buf).unwrap().to_vec()).collect();
@@ -130,11 +145,40 @@ fn main() {
             write(&gpi_dir, &format!("{selector}-{i}-{name}"), &seed);
         }
     }
+    let update_dir = corpus.join("update");
+    fs::create_dir_all(&update_dir).unwrap();
+    let update = update_frames(sf_infer_fuzz::SEED_EXAMPLE);
+    write(&update_dir, "complete", &update.concat());
+    write(&update_dir, "twice", &[update.concat(), update.concat()].concat());
+    write(&update_dir, "cut-short", &update[..update.len() - 1].concat());
+    let mut flipped = update.concat();
+    flipped[9] ^= 0x04;
+    write(&update_dir, "bitflip", &flipped);
+
     println!(
-        "seed corpora in {}: blob_parser {}, frame_decoder {}, gpi {}",
+        "seed corpora in {}: blob_parser {}, frame_decoder {}, gpi {}, update {}",
         corpus.display(),
         fs::read_dir(&blob_dir).unwrap().count(),
         fs::read_dir(&frame_dir).unwrap().count(),
-        fs::read_dir(&gpi_dir).unwrap().count()
+        fs::read_dir(&gpi_dir).unwrap().count(),
+        fs::read_dir(&update_dir).unwrap().count()
     );
+}
+
+/// The frames of a complete update to `blob` (seq 0: one above the serving slot), in chunks of
+/// 64 bytes.
+fn update_frames(blob: &[u8]) -> Vec<Vec<u8>> {
+    use sf_infer::wire::{encode, HostMsg, MAX_FRAME};
+    let mut msgs =
+        vec![HostMsg::BeginUpdate { len: blob.len() as u32, crc: sf_infer::update::blob_crc(blob), seq: 0 }];
+    for (i, c) in blob.chunks(64).enumerate() {
+        msgs.push(HostMsg::Chunk { offset: (i * 64) as u32, bytes: heapless::Vec::from_slice(c).unwrap() });
+    }
+    msgs.push(HostMsg::Commit);
+    msgs.iter()
+        .map(|m| {
+            let mut buf = [0u8; MAX_FRAME];
+            encode(m, &mut buf).unwrap().to_vec()
+        })
+        .collect()
 }

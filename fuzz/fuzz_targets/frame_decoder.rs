@@ -84,25 +84,40 @@ fn vec_of<const N: usize>(u: &mut Unstructured<'_>) -> arbitrary::Result<heaples
     Ok(v)
 }
 
+fn bytes_of<const N: usize>(u: &mut Unstructured<'_>) -> arbitrary::Result<heapless::Vec<u8, N>> {
+    let len = u.int_in_range(0..=N)?;
+    let mut v = heapless::Vec::new();
+    for _ in 0..len {
+        let _ = v.push(u.arbitrary()?);
+    }
+    Ok(v)
+}
+
 fn host_msg(u: &mut Unstructured<'_>) -> arbitrary::Result<HostMsg> {
-    Ok(match u.int_in_range(0u8..=4)? {
+    Ok(match u.int_in_range(0u8..=8)? {
         0 => HostMsg::Ping,
         1 => HostMsg::SetTask { w: vec_of(u)? },
         2 => HostMsg::Observe { seq: u.arbitrary()?, obs: vec_of(u)? },
         3 => HostMsg::SetMode { folded: u.arbitrary()? },
-        _ => HostMsg::GetStats,
+        4 => HostMsg::GetStats,
+        5 => HostMsg::BeginUpdate { len: u.arbitrary()?, crc: u.arbitrary()?, seq: u.arbitrary()? },
+        6 => HostMsg::Chunk { offset: u.arbitrary()?, bytes: bytes_of(u)? },
+        7 => HostMsg::Commit,
+        _ => HostMsg::Abort,
     })
 }
 
 fn device_msg(u: &mut Unstructured<'_>) -> arbitrary::Result<DeviceMsg> {
-    Ok(match u.int_in_range(0u8..=5)? {
+    Ok(match u.int_in_range(0u8..=7)? {
         0 => DeviceMsg::Ready {
+            protocol: u.arbitrary()?,
             kind: u.arbitrary()?,
             policies: u.arbitrary()?,
             actions: u.arbitrary()?,
             features: u.arbitrary()?,
             inputs: u.arbitrary()?,
             blob_crc: u.arbitrary()?,
+            slot_seq: u.arbitrary()?,
         },
         1 => DeviceMsg::Pong,
         2 => DeviceMsg::TaskSet { ticks: u.arbitrary()? },
@@ -114,6 +129,12 @@ fn device_msg(u: &mut Unstructured<'_>) -> arbitrary::Result<DeviceMsg> {
             ticks: u.arbitrary()?,
         },
         4 => DeviceMsg::Error { seq: u.arbitrary()?, code: u.arbitrary()? },
+        6 => DeviceMsg::Ack { offset: u.arbitrary()? },
+        7 => DeviceMsg::Committed {
+            slot_seq: u.arbitrary()?,
+            blob_crc: u.arbitrary()?,
+            task_kept: u.arbitrary()?,
+        },
         _ => DeviceMsg::Stats {
             stack_peak_bytes: u.arbitrary()?,
             frames_ok: u.arbitrary()?,

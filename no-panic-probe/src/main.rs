@@ -61,6 +61,7 @@ pub extern "C" fn _start() -> ! {
         probe_blob(bytes());
         probe_partition();
         probe_wire();
+        probe_update();
         probe_fixed();
         probe_task();
         #[cfg(feature = "canary")]
@@ -240,6 +241,103 @@ fn probe_wire() {
         let n = black_box(buf.len());
         if let Some(buf) = buf.get_mut(..n) {
             keep(wire::encode(&HostMsg::SetTask { w }, buf).map(|f| f.len()));
+        }
+    }
+}
+
+/// A flash slot over RAM with the firmware's geometry (4-byte words, 1 KiB pages), itself
+/// panic-free, so that only `sf_infer::update`'s paths are under test.
+struct ProbeFlash([u8; 4096]);
+
+impl embedded_storage::nor_flash::ErrorType for ProbeFlash {
+    type Error = embedded_storage::nor_flash::NorFlashErrorKind;
+}
+
+impl embedded_storage::nor_flash::ReadNorFlash for ProbeFlash {
+    const READ_SIZE: usize = 1;
+    fn read(&mut self, offset: u32, bytes: &mut [u8]) -> Result<(), Self::Error> {
+        let o = offset as usize;
+        let src = o.checked_add(bytes.len()).and_then(|e| self.0.get(o..e));
+        let src = src.ok_or(embedded_storage::nor_flash::NorFlashErrorKind::OutOfBounds)?;
+        for (d, s) in bytes.iter_mut().zip(src) {
+            *d = *s;
+        }
+        Ok(())
+    }
+    fn capacity(&self) -> usize {
+        black_box(self.0.len())
+    }
+}
+
+impl embedded_storage::nor_flash::NorFlash for ProbeFlash {
+    const WRITE_SIZE: usize = 4;
+    const ERASE_SIZE: usize = 1024;
+    fn erase(&mut self, from: u32, to: u32) -> Result<(), Self::Error> {
+        let dst = self.0.get_mut(from as usize..to as usize);
+        dst.ok_or(embedded_storage::nor_flash::NorFlashErrorKind::OutOfBounds)?.fill(0xFF);
+        Ok(())
+    }
+    fn write(&mut self, offset: u32, bytes: &[u8]) -> Result<(), Self::Error> {
+        let o = offset as usize;
+        let dst = o.checked_add(bytes.len()).and_then(|e| self.0.get_mut(o..e));
+        let dst = dst.ok_or(embedded_storage::nor_flash::NorFlashErrorKind::OutOfBounds)?;
+        for (d, s) in dst.iter_mut().zip(bytes) {
+            *d &= *s;
+        }
+        Ok(())
+    }
+}
+
+impl sf_infer::update::MappedFlash for ProbeFlash {
+    fn mapped(&self) -> &[u8] {
+        black_box(&self.0[..])
+    }
+}
+
+/// The update state machine on opaque slots and opaque messages (every `HostMsg` the opaque
+/// frames decode to), the version probe of `Ready`, and the new device messages.
+#[inline(never)]
+fn probe_update() {
+    use sf_infer::partition::Buffers;
+    use sf_infer::update::{Slots, Updater};
+    let buffers = Buffers {
+        scratch_width: black_box(64),
+        fold_values: black_box(2304),
+        fold_rows: black_box(36),
+        frame: black_box(MAX_FRAME),
+    };
+    let mut slots = Slots { a: ProbeFlash(black_box([0; 4096])), b: ProbeFlash(black_box([0; 4096])) };
+    let mut up = Updater::new();
+    let mut reader = FrameReader::<MAX_FRAME>::new();
+    for &b in bytes() {
+        if let Push::Frame(f) = reader.push(b) {
+            keep(wire::ready_protocol(f));
+            match wire::decode::<HostMsg>(f) {
+                Ok(msg) => keep(up.step(&mut slots, &buffers, &msg)),
+                Err(_) => up.idle_frame(),
+            }
+        }
+    }
+    keep((up.is_open(), sf_infer::update::blob_crc(bytes())));
+    let msgs = [
+        DeviceMsg::Ack { offset: black_box(0) },
+        DeviceMsg::Committed { slot_seq: black_box(0), blob_crc: black_box(0), task_kept: black_box(false) },
+        DeviceMsg::Ready {
+            protocol: black_box(2),
+            kind: black_box(0),
+            policies: black_box(0),
+            actions: black_box(0),
+            features: black_box(0),
+            inputs: black_box(0),
+            blob_crc: black_box(0),
+            slot_seq: black_box(0),
+        },
+    ];
+    let mut buf = [0u8; MAX_FRAME];
+    let n = black_box(buf.len());
+    if let Some(buf) = buf.get_mut(..n) {
+        for m in &msgs {
+            keep(wire::encode(m, buf).map(|f| f.len()));
         }
     }
 }
