@@ -7,7 +7,7 @@
 //! [`serve`], which never returns.
 
 use embedded_io::{Read, Write};
-use sf_infer::partition::Buffers;
+use sf_infer::partition::{Buffers, SlotId};
 use sf_infer::update::{Done, MappedFlash, Slots, Updater};
 use sf_infer::wire::{
     decode, encode, DeviceMsg, FrameReader, HostMsg, Push, MAX_FRAME, PROTOCOL_VERSION, SEQ_UNKNOWN,
@@ -46,8 +46,8 @@ pub trait Platform {
     type Flash: MappedFlash;
     /// Both slots, writable, if this build takes updates over the link.
     fn slots(&mut self) -> Option<&mut Slots<Self::Flash>>;
-    /// Boot's choice of model, made again on the partition as it is now.
-    fn find_model(&self) -> Found;
+    /// The model in `slot` alone, validated as boot validates it.
+    fn model_in(&self, slot: SlotId) -> Found;
 }
 
 /// What serves: the model, and whether `folded` holds a task for it.
@@ -168,8 +168,8 @@ fn is_update(msg: &HostMsg) -> bool {
     matches!(msg, HostMsg::BeginUpdate { .. } | HostMsg::Chunk { .. } | HostMsg::Commit | HostMsg::Abort)
 }
 
-/// One update message. After a `Commit` the model is chosen again as at boot (which must give
-/// the slot just written), and the task is folded again for it if its dims and `w` format are
+/// One update message. After a `Commit` the slot just written is validated again and served
+/// (it has the highest seq, so it is boot's choice), and the task is folded again for it if its dims and `w` format are
 /// the old model's; otherwise the task is dropped (`task_kept: false`, `Observe` answers
 /// `NoTask` until the next `SetTask`).
 ///
@@ -192,8 +192,10 @@ fn update<P: Platform>(
     match done {
         Done::Ack(offset) => Ok(DeviceMsg::Ack { offset }),
         Done::Aborted => Ok(DeviceMsg::Pong),
-        Done::Committed { header, .. } => {
-            let (model, blob, slot_seq) = match platform.find_model() {
+        Done::Committed { slot, header } => {
+            // The committed slot has the highest seq, so it is boot's choice now; it alone is
+            // validated here, which keeps the stack below boot's two-slot selection.
+            let (model, blob, slot_seq) = match platform.model_in(slot) {
                 Ok(found) if found.2 == header.seq => found,
                 _ => return Err((SEQ_UNKNOWN, Error::FlashError)),
             };

@@ -130,8 +130,17 @@ impl app::Platform for Platform {
         self.slots.as_mut()
     }
 
-    fn find_model(&self) -> app::Found {
-        find_model()
+    #[cfg(not(sf_embedded_blob))]
+    fn model_in(&self, slot: sf_infer::partition::SlotId) -> app::Found {
+        let (a, b) = board::slots::slots();
+        let bytes = if slot == sf_infer::partition::SlotId::A { a } else { b };
+        let v = sf_infer::partition::validate(bytes, &app::BUFFERS)?;
+        Ok((v.model, v.blob, v.header.seq))
+    }
+
+    #[cfg(sf_embedded_blob)]
+    fn model_in(&self, _: sf_infer::partition::SlotId) -> app::Found {
+        Err(sf_infer::Error::UpdateUnsupported)
     }
 }
 

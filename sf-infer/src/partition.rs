@@ -222,11 +222,32 @@ impl Selection<'_> {
 /// Validates both slots and picks the one to serve.
 pub fn select<'a>(a: &'a [u8], b: &'a [u8], buffers: &Buffers) -> Selection<'a> {
     let (va, vb) = (validate(a, buffers), validate(b, buffers));
-    let chosen = match (va, vb) {
-        (Ok(x), Ok(y)) if y.header.seq > x.header.seq => Some((SlotId::B, y)),
-        (Ok(x), _) => Some((SlotId::A, x)),
-        (Err(_), Ok(y)) => Some((SlotId::B, y)),
-        (Err(_), Err(_)) => None,
+    let seq = |v: &Result<ValidSlot<'_>>| v.as_ref().ok().map(|v| v.header.seq);
+    let chosen = match (choose(seq(&va), seq(&vb)), va, vb) {
+        (Some(SlotId::A), Ok(x), _) => Some((SlotId::A, x)),
+        (Some(SlotId::B), _, Ok(y)) => Some((SlotId::B, y)),
+        _ => None,
     };
     Selection { chosen, a: va.err(), b: vb.err() }
+}
+
+/// Boot's rule between two slots given the sequence number of each valid one (`None` for an
+/// invalid slot): the higher, A on a tie, `None` if neither is valid.
+pub fn choose(a: Option<u32>, b: Option<u32>) -> Option<SlotId> {
+    match (a, b) {
+        (Some(x), Some(y)) if y > x => Some(SlotId::B),
+        (Some(_), _) => Some(SlotId::A),
+        (None, Some(_)) => Some(SlotId::B),
+        (None, None) => None,
+    }
+}
+
+/// The slot boot serves and its sequence number, as [`select`] finds them, validating one slot
+/// at a time (so only one [`ValidSlot`] is ever on the stack: the update checks this while a
+/// model is being served).
+pub fn serving(a: &[u8], b: &[u8], buffers: &Buffers) -> Option<(SlotId, u32)> {
+    let sa = validate(a, buffers).ok().map(|v| v.header.seq);
+    let sb = validate(b, buffers).ok().map(|v| v.header.seq);
+    let id = choose(sa, sb)?;
+    Some((id, if id == SlotId::A { sa? } else { sb? }))
 }

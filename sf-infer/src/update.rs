@@ -13,8 +13,8 @@
 //!
 //! The invariants that make every interruption safe, which `sf-infer/tests/power_loss.rs`
 //! checks at every write and erase of a whole update:
-//! 1. only the slot that boot would *not* serve is written ([`partition::select`] is run on the
-//!    flash itself at `BeginUpdate`, never trusted from the caller);
+//! 1. only the slot that boot would *not* serve is written (boot's choice, [`partition::serving`],
+//!    is made on the flash itself at `BeginUpdate`, never trusted from the caller);
 //! 2. its pages are erased first, from the header page up, then the blob is written in address
 //!    order, and the 32 header bytes are written last, only after the whole blob passed the
 //!    checks boot makes ([`partition::validate_blob`]: CRC, [`crate::Model::from_bytes`], the
@@ -219,7 +219,7 @@ impl Updater {
         crc: u32,
         seq: u32,
     ) -> Result<Done> {
-        let serving = slots.select(buffers).chosen.map(|(id, v)| (id, v.header.seq));
+        let serving = partition::serving(slots.a.mapped(), slots.b.mapped(), buffers);
         let (target, floor) = match serving {
             Some((SlotId::A, s)) => (SlotId::B, s),
             Some((SlotId::B, s)) => (SlotId::A, s),
