@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The SF-DQN transfer experiment (issue 5): SF-DQN on the 4 training targets and the DQN
+# The SF-DQN transfer experiment: SF-DQN on the 4 training targets and the DQN
 # baseline on each of the 8 test targets, for each seed, two jobs at a time (2 cores); then the
 # evaluation into results/reacher-transfer.json and the plots.
 # Usage: bench/reacher_transfer.sh [SEED...]        (default seeds: 0 1 2)
