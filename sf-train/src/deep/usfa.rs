@@ -110,7 +110,7 @@ impl UsfaConfig {
 /// normal entries on it.
 fn sparse_unit(max_support: usize, rng: &mut impl Rng) -> Vec<f64> {
     let k = rng.random_range(1..=max_support);
-    let mut z = vec![0.0; FEATURES];
+    let mut z = [0.0; FEATURES];
     let mut chosen = 0;
     while chosen < k {
         let i = rng.random_range(0..FEATURES);
