@@ -15,7 +15,8 @@
 # It checks each core at the opt-level its firmware ships with (firmware-example/.cargo/
 # config.toml): thumbv7em-none-eabihf (Cortex-M4F) and thumbv6m-none-eabi (Cortex-M0, where
 # 64-bit arithmetic is library calls) at "s", thumbv7m-none-eabi (Cortex-M3) at 3, and the two
-# "s" targets at 3 as well; then a self-test: with `--features canary` the probe adds one
+# "s" targets at 3 as well; the two "s" targets once more with the universal model kind
+# (`--features universal`, which device builds opt into); then a self-test: with `--features canary` the probe adds one
 # unremovable panic, and the link must fail, or the proof would be vacuous.
 #
 # Scope: the release configuration (overflow checks off, as in the firmware: arithmetic wraps,
@@ -30,7 +31,7 @@ cd "$(dirname "$0")/../no-panic-probe"
 
 TARGETS=(thumbv7em-none-eabihf thumbv6m-none-eabi thumbv7m-none-eabi)
 # target:opt-level, the shipped setting of each core first.
-BUILDS=(thumbv7em-none-eabihf:s thumbv6m-none-eabi:s thumbv7m-none-eabi:3 thumbv7em-none-eabihf:3 thumbv6m-none-eabi:3)
+BUILDS=(thumbv7em-none-eabihf:s thumbv6m-none-eabi:s thumbv7m-none-eabi:3 thumbv7em-none-eabihf:3 thumbv6m-none-eabi:3 thumbv7em-none-eabihf:s:universal thumbv6m-none-eabi:s:universal)
 SYMBOL=sf_infer_panic_path_reachable
 
 installed=$(rustup target list --installed)
@@ -44,14 +45,14 @@ trap 'rm -f "$log"' EXIT
 # Prints every call of a core panic function in a probe linked with the symbol defined, with
 # the source lines (innermost first) that lead to it.
 locate() {
-    local t=$1 opt=$2 dir=target/no-panic-locate
+    local t=$1 opt=$2 features=$3 dir=target/no-panic-locate
     if ! command -v llvm-objdump >/dev/null || ! command -v llvm-addr2line >/dev/null; then
         echo "(install llvm to list the panic call sites: apt-get install llvm)" >&2
         return
     fi
     CARGO_PROFILE_RELEASE_OPT_LEVEL=$opt CARGO_PROFILE_RELEASE_DEBUG=line-tables-only \
         RUSTFLAGS="-C link-arg=--defsym=$SYMBOL=0" \
-        cargo build --quiet --release --target "$t" --target-dir "$dir" >&2
+        cargo build --quiet --release --target "$t" --target-dir "$dir" --features "$features" >&2
     local bin=$dir/$t/release/no-panic-probe
     llvm-objdump -d --no-show-raw-insn "$bin" |
         awk '/^[0-9a-f]+ <.*>:$/ { fn = $2 }
@@ -66,19 +67,20 @@ locate() {
 
 status=0
 for b in "${BUILDS[@]}"; do
-    t=${b%%:*} opt=${b##*:}
-    # One target dir per opt-level, so the two settings do not rebuild each other.
-    if CARGO_PROFILE_RELEASE_OPT_LEVEL=$opt cargo build --release --target "$t" --target-dir "target/opt-$opt" \
-        >"$log" 2>&1; then
-        echo "no-panic: $t, opt-level $opt: probe links, no panic path reachable from sf-infer's public API"
+    IFS=: read -r t opt features <<<"$b"
+    name="$t, opt-level $opt${features:+, feature $features}"
+    # One target dir per opt-level and feature set, so the settings do not rebuild each other.
+    if CARGO_PROFILE_RELEASE_OPT_LEVEL=$opt cargo build --release --target "$t" \
+        --target-dir "target/opt-$opt${features:+-$features}" --features "$features" >"$log" 2>&1; then
+        echo "no-panic: $name: probe links, no panic path reachable from sf-infer's public API"
     elif grep -q "undefined symbol: $SYMBOL" "$log"; then
-        echo "no-panic: $t, opt-level $opt: FAILED: a panic path is reachable from sf-infer's public API" >&2
+        echo "no-panic: $name: FAILED: a panic path is reachable from sf-infer's public API" >&2
         echo "  (the probe's panic handler survived optimisation, so '$SYMBOL' is referenced)" >&2
-        locate "$t" "$opt"
+        locate "$t" "$opt" "$features"
         status=1
     else
         cat "$log" >&2
-        echo "no-panic: $t, opt-level $opt: the probe failed to build for another reason (above)" >&2
+        echo "no-panic: $name: the probe failed to build for another reason (above)" >&2
         status=1
     fi
 done

@@ -148,11 +148,7 @@ fn own_crc(blob: &[u8]) -> u32 {
 
 fn ready(m: &Model<'_>, blob: &[u8], slot_seq: u32) -> DeviceMsg {
     let crc = own_crc(blob);
-    let inputs = match m {
-        Model::Mlp(mlp) => mlp.inputs(),
-        Model::Universal(u) => u.inputs(),
-        Model::Tabular(_) => 0,
-    };
+    let inputs = m.observation_len().unwrap_or(0);
     DeviceMsg::Ready {
         protocol: PROTOCOL_VERSION,
         kind: m.kind().code(),
@@ -256,13 +252,13 @@ fn handle<P: Platform>(
         // After an update to a model of other dims, `folded` still holds the old model's task.
         HostMsg::Observe { seq, .. } if !*task_set => Err((seq, Error::NoTask)),
         HostMsg::Observe { seq, obs } => {
-            let input = match model {
+            let input = match model.observation_len() {
                 // A tabular model takes the state index as the single observation value.
-                Model::Tabular(_) => match obs.as_slice() {
+                None => match obs.as_slice() {
                     [s] => Input::State(u32::from(*s as u16)),
                     _ => return Err((seq, Error::InputLengthMismatch)),
                 },
-                Model::Mlp(_) | Model::Universal(_) => Input::Observation(&obs),
+                Some(_) => Input::Observation(&obs),
             };
             // Feature `f32-baseline`: every decision, in either mode, is the f32 network's.
             #[cfg(feature = "f32-baseline")]

@@ -144,6 +144,7 @@ fn probe_blob(bytes: &[u8]) {
             }
             keep(out);
         }
+        #[cfg(feature = "universal")]
         Model::Universal(u) => {
             keep((u.sources(), u.candidates(), u.actions(), u.features(), u.inputs()));
             keep((u.source_w(black_box(0), black_box(0)), u.task_quant(black_box(0))));

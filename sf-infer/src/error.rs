@@ -192,10 +192,16 @@ pub enum Error {
     /// This firmware takes no update over the link: it serves an embedded blob, or its board
     /// has no writable flash for the slots (see `docs/PARTITION.md`).
     UpdateUnsupported,
+
+    // ---- The universal model kind (see [`crate::universal`]; added after the codes 1–45) ----
+    /// A universal model (kind 3) reached a build without its decision code: sf-infer's
+    /// feature `universal` is off, as in the firmware's default builds, to keep their flash
+    /// within budget. Build the firmware with its feature `universal` to serve it.
+    UniversalUnsupported,
 }
 
 /// The stable wire code of every variant, in [`Error::code`] order (index = code − 1).
-const CODE_NAMES: [&str; 45] = [
+const CODE_NAMES: [&str; 46] = [
     "Truncated",
     "TrailingBytes",
     "BadMagic",
@@ -241,6 +247,7 @@ const CODE_NAMES: [&str; 45] = [
     "UpdateStale",
     "FlashError",
     "UpdateUnsupported",
+    "UniversalUnsupported",
 ];
 
 impl Error {
@@ -293,6 +300,7 @@ impl Error {
             Error::UpdateStale => 43,
             Error::FlashError => 44,
             Error::UpdateUnsupported => 45,
+            Error::UniversalUnsupported => 46,
         }
     }
 
@@ -359,6 +367,9 @@ impl fmt::Display for Error {
             Error::UpdateStale => f.write_str("update sequence number is not above the serving slot's"),
             Error::FlashError => f.write_str("the flash driver refused an erase, write or read"),
             Error::UpdateUnsupported => f.write_str("this firmware takes no update over the link"),
+            Error::UniversalUnsupported => {
+                f.write_str("this build has no universal model kind (feature `universal` is off)")
+            }
         }
     }
 }

@@ -150,6 +150,7 @@ impl<const V: usize, const R: usize> FoldedTask<V, R> {
         }
     }
 
+    #[cfg(feature = "universal")]
     /// [`FoldedTask::fold_rows`], then `offsets` int32 values `offset(i)` stored after the rows
     /// (the universal kind's per-candidate first-layer offsets). The caller has checked the
     /// capacity with [`FoldedTask::check_capacity_with`].
@@ -174,6 +175,7 @@ impl<const V: usize, const R: usize> FoldedTask<V, R> {
         Ok(())
     }
 
+    #[cfg(feature = "universal")]
     /// The int32 offset `i` stored after the rows by [`FoldedTask::fold_rows_with_offsets`], or
     /// 0 out of range (the caller has checked the shape with [`FoldedTask::check_shape`]).
     #[inline]
@@ -298,12 +300,14 @@ impl<const V: usize, const R: usize> Default for FoldedTask<V, R> {
     }
 }
 
+#[cfg(feature = "universal")]
 /// Splits an int32 into the (low, high) int16 halves a [`FoldedTask`] stores it as.
 #[inline]
 pub(crate) fn split_i32(x: i32) -> (i16, i16) {
     (x as i16, (x >> 16) as i16)
 }
 
+#[cfg(feature = "universal")]
 /// The int32 of [`split_i32`]'s halves.
 #[inline]
 fn join_i32(lo: i16, hi: i16) -> i32 {

@@ -99,6 +99,7 @@ pub mod peer_access;
 pub mod scratch;
 pub mod tabular;
 pub mod task;
+#[cfg(feature = "universal")]
 pub mod universal;
 pub mod update;
 pub mod wire;

@@ -33,6 +33,7 @@ pub(crate) struct DenseMeta<'a> {
     pub shift: &'a [u8],
 }
 
+#[cfg(feature = "universal")]
 /// Body of a universal blob ([`crate::universal`]): one network ψ(s, a, z) on `[obs; z]`, its
 /// first layer split into the observation columns (in `trunk`) and the task columns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

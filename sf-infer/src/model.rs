@@ -8,6 +8,7 @@ use crate::mlp::{HeadBits, MlpModel};
 use crate::scratch::Scratch;
 use crate::tabular::TabularModel;
 use crate::task::Task;
+#[cfg(feature = "universal")]
 use crate::universal::UniversalModel;
 
 /// What a model decides on: a state index for tabular models, an observation for MLPs.
@@ -32,6 +33,7 @@ pub enum Model<'a> {
     /// A quantized MLP.
     Mlp(MlpModel<'a>),
     /// A universal network ψ(s, a, z) with GPI over `{w} ∪ {w_j}` ([`crate::universal`]).
+    #[cfg(feature = "universal")]
     Universal(UniversalModel<'a>),
 }
 
@@ -51,7 +53,10 @@ impl<'a> Model<'a> {
                 let bits = if kind == ModelKind::Mlp16 { HeadBits::Sixteen } else { HeadBits::Eight };
                 MlpModel::parse(view.body(), bits).map(Model::Mlp)
             }
+            #[cfg(feature = "universal")]
             ModelKind::Universal => UniversalModel::parse(view.body()).map(Model::Universal),
+            #[cfg(not(feature = "universal"))]
+            ModelKind::Universal => Err(Error::UniversalUnsupported),
         }
     }
 
@@ -60,6 +65,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(_) => ModelKind::Tabular,
             Model::Mlp(m) => m.kind(),
+            #[cfg(feature = "universal")]
             Model::Universal(_) => ModelKind::Universal,
         }
     }
@@ -70,6 +76,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(m) => m.policies(),
             Model::Mlp(m) => m.policies(),
+            #[cfg(feature = "universal")]
             Model::Universal(m) => m.candidates(),
         }
     }
@@ -79,6 +86,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(m) => m.actions(),
             Model::Mlp(m) => m.actions(),
+            #[cfg(feature = "universal")]
             Model::Universal(m) => m.actions(),
         }
     }
@@ -88,6 +96,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(m) => m.features(),
             Model::Mlp(m) => m.features(),
+            #[cfg(feature = "universal")]
             Model::Universal(m) => m.features(),
         }
     }
@@ -97,6 +106,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(m) => m.psi_frac_bits(),
             Model::Mlp(m) => m.psi_frac_bits(),
+            #[cfg(feature = "universal")]
             Model::Universal(m) => m.mlp().psi_frac_bits(),
         }
     }
@@ -106,6 +116,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(m) => m.w_frac_bits(),
             Model::Mlp(m) => m.w_frac_bits(),
+            #[cfg(feature = "universal")]
             Model::Universal(m) => m.mlp().w_frac_bits(),
         }
     }
@@ -120,7 +131,19 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(_) => None,
             Model::Mlp(m) => Some(m.obs_frac_bits()),
+            #[cfg(feature = "universal")]
             Model::Universal(m) => Some(m.mlp().obs_frac_bits()),
+        }
+    }
+
+    /// The length of an observation, the [`Input::Observation`] this model decides on; `None`
+    /// for a tabular model, which takes an [`Input::State`].
+    pub fn observation_len(&self) -> Option<usize> {
+        match self {
+            Model::Tabular(_) => None,
+            Model::Mlp(m) => Some(m.inputs()),
+            #[cfg(feature = "universal")]
+            Model::Universal(m) => Some(m.inputs()),
         }
     }
 
@@ -130,6 +153,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(_) => 0,
             Model::Mlp(m) => m.scratch_width(),
+            #[cfg(feature = "universal")]
             Model::Universal(m) => m.mlp().scratch_width(),
         }
     }
@@ -139,6 +163,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(m) => m.policies() * m.actions() * m.features(),
             Model::Mlp(m) => m.macs_per_decision(),
+            #[cfg(feature = "universal")]
             Model::Universal(m) => m.macs_per_decision(),
         }
     }
@@ -149,6 +174,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(_) => self.macs_per_decision(),
             Model::Mlp(m) => m.macs_per_decision_folded(),
+            #[cfg(feature = "universal")]
             Model::Universal(m) => m.macs_per_decision_folded(),
         }
     }
@@ -159,6 +185,7 @@ impl<'a> Model<'a> {
         match self {
             Model::Tabular(_) => (0, 0),
             Model::Mlp(m) => m.folded_len(),
+            #[cfg(feature = "universal")]
             Model::Universal(m) => m.folded_len(),
         }
     }
@@ -183,6 +210,7 @@ impl<'a> Model<'a> {
                 Ok(())
             }
             Model::Mlp(m) => m.fold(task, out),
+            #[cfg(feature = "universal")]
             Model::Universal(m) => m.fold(task, out),
         }
     }
@@ -199,6 +227,7 @@ impl<'a> Model<'a> {
         match (self, input) {
             (Model::Tabular(m), Input::State(s)) => m.q_values(policy, s as usize, folded.plain()?, out),
             (Model::Mlp(m), Input::Observation(obs)) => m.q_values_folded(policy, obs, folded, scratch, out),
+            #[cfg(feature = "universal")]
             (Model::Universal(m), Input::Observation(obs)) => {
                 m.q_values_folded(policy, obs, folded, scratch, out)
             }
@@ -220,6 +249,7 @@ impl<'a> Model<'a> {
         match (self, input) {
             (Model::Tabular(m), Input::State(s)) => m.gpi(s as usize, folded.plain()?),
             (Model::Mlp(m), Input::Observation(obs)) => m.gpi_folded(obs, folded, scratch),
+            #[cfg(feature = "universal")]
             (Model::Universal(m), Input::Observation(obs)) => m.gpi_folded(obs, folded, scratch),
             _ => Err(Error::WrongInputKind),
         }
@@ -246,6 +276,7 @@ impl<'a> Model<'a> {
         match (self, input) {
             (Model::Tabular(m), Input::State(s)) => m.q_values(policy, s as usize, task, out),
             (Model::Mlp(m), Input::Observation(obs)) => m.q_values(policy, obs, task, scratch, out),
+            #[cfg(feature = "universal")]
             (Model::Universal(m), Input::Observation(obs)) => m.q_values(policy, obs, task, scratch, out),
             _ => Err(Error::WrongInputKind),
         }
@@ -264,6 +295,7 @@ impl<'a> Model<'a> {
         match (self, input) {
             (Model::Tabular(m), Input::State(s)) => m.gpi(s as usize, task),
             (Model::Mlp(m), Input::Observation(obs)) => m.gpi(obs, task, scratch),
+            #[cfg(feature = "universal")]
             (Model::Universal(m), Input::Observation(obs)) => m.gpi(obs, task, scratch),
             _ => Err(Error::WrongInputKind),
         }

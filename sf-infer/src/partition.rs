@@ -150,11 +150,8 @@ pub fn check_fits(model: &Model<'_>, buffers: &Buffers) -> Result<()> {
     if v > buffers.fold_values || r > buffers.fold_rows {
         return Err(Error::FoldBufferTooSmall);
     }
-    let inputs = match model {
-        Model::Mlp(m) => m.inputs(),
-        Model::Universal(m) => m.inputs(),
-        Model::Tabular(_) => 1,
-    };
+    // A tabular model's request carries the state index as its one observation value.
+    let inputs = model.observation_len().unwrap_or(1);
     if request_frame_len(inputs, model.features()) > buffers.frame.min(MAX_FRAME) {
         return Err(Error::FrameOverflow);
     }

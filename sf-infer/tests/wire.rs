@@ -303,6 +303,7 @@ fn error_codes_are_distinct_and_named_after_their_variant() {
         Error::UpdateStale,
         Error::FlashError,
         Error::UpdateUnsupported,
+        Error::UniversalUnsupported,
     ];
     let mut codes: Vec<u8> = all.iter().map(Error::code).collect();
     for e in &all {
@@ -317,6 +318,7 @@ fn error_codes_are_distinct_and_named_after_their_variant() {
     assert_eq!(codes, (1..=all.len() as u8).collect::<Vec<_>>());
     assert_eq!(Error::NoModel.code(), 36);
     assert_eq!(Error::UpdateUnsupported.code(), 45);
+    assert_eq!(Error::UniversalUnsupported.code(), 46);
     assert_eq!(Error::code_name(0), "unknown");
     assert_eq!(Error::code_name(200), "unknown");
 }

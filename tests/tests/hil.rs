@@ -161,6 +161,73 @@ fn m0_is_bit_exact_within_26k_flash_and_8k_ram_without_the_model() {
     assert!(r.ram_bytes <= 8 * 1024, "M0 RAM {} B (static + stack peak) > 8 KiB", r.ram_bytes);
 }
 
+/// The universal reacher (`models/reacher-usfa.sfb`: one network ψ(s, a, z), GPI over
+/// C = {w} ∪ the 4 training tasks) on every board, through the firmware's feature `universal`:
+/// every decision and the golden vectors bit-exact with host sf-infer, and on the M0 the
+/// firmware and the blob together within 64 KiB of flash and 8 KiB of RAM.
+#[test]
+fn the_universal_model_is_bit_exact_on_every_board_and_fits_the_m0() {
+    let blob = std::fs::read(repo("models/reacher-usfa.sfb")).unwrap();
+    let model = sf_infer::Model::from_bytes(&blob).unwrap();
+    assert_eq!(model.kind(), sf_infer::ModelKind::Universal);
+    assert_eq!(sf_train::hil::features_for_blob(&blob), ["universal"]);
+    let golden: Golden =
+        serde_json::from_str(&std::fs::read_to_string(repo("models/reacher-usfa.golden.json")).unwrap())
+            .unwrap();
+    for board in Board::ALL {
+        let mut o = options(board, sf_train::hil::firmware_for_blob(board, &blob).unwrap(), Vec::new());
+        o.blob = blob.clone();
+        o.golden = Some(golden.clone());
+        let r = run(&o).unwrap();
+        println!("{}", serde_json::to_string(&r).unwrap());
+        assert_eq!((r.decisions, r.mismatches), (800, 0), "{}: device differs from host", board.name());
+        assert_eq!((r.golden_checked, r.golden_mismatches), (640, 0), "{}: golden vectors", board.name());
+        for t in &r.tasks {
+            assert_eq!(
+                t.r#return.to_bits(),
+                t.host_return.to_bits(),
+                "{}: return for {:?}",
+                board.name(),
+                t.w
+            );
+        }
+        assert!(r.bit_exact && r.timeouts == 0 && r.errors == 0, "{}", board.name());
+        assert!(r.instructions.decision_folded < r.instructions.decision_unfolded, "{}", board.name());
+        let v = serde_json::to_value(&r).unwrap();
+        assert_eq!(v["macs"]["folded"].as_u64(), Some(model.macs_per_decision_folded() as u64));
+        assert_eq!(v["macs"]["unfolded"].as_u64(), Some(model.macs_per_decision() as u64));
+        println!(
+            "{}: universal firmware {} B flash + blob {} B, RAM {} B; instructions per decision: \
+             folded {:.0}, unfolded {:.0}; SetTask {:.0}",
+            board.name(),
+            r.flash_bytes,
+            blob.len(),
+            r.ram_bytes,
+            r.instructions.decision_folded,
+            r.instructions.decision_unfolded,
+            r.instructions.fold
+        );
+        if board == Board::Microbit {
+            let flash = r.flash_bytes + blob.len() as u64;
+            assert!(flash <= 64 * 1024, "M0 firmware + USFA blob: {flash} B of flash > 64 KiB");
+            assert!(r.ram_bytes <= 8 * 1024, "M0 RAM {} B (static + stack peak) > 8 KiB", r.ram_bytes);
+        }
+    }
+}
+
+/// The default builds leave the universal kind out for flash: a universal slot is refused at
+/// boot by name, not served or misread.
+#[test]
+fn a_default_build_refuses_a_universal_slot_by_name() {
+    let file =
+        RawFile::new("usfa.bin", &raw_slot(&std::fs::read(repo("models/reacher-usfa.sfb")).unwrap(), 1));
+    let addr = Board::Microbit.partition().unwrap().slot_a;
+    let (mut link, first) = boot(Board::Microbit, &[(file.0.clone(), addr)]);
+    assert_eq!(first, error(0, sf_infer::Error::UniversalUnsupported), "the M0's default build, at boot");
+    let w = heapless::Vec::from_slice(&[0i16; 12]).unwrap();
+    assert_eq!(ask(&mut link, &HostMsg::SetTask { w }), error(0, sf_infer::Error::NoModel));
+}
+
 /// The slot figures of budgets.json are the partition's, and the reacher's slot image fits.
 #[test]
 fn slot_budgets_match_the_partition() {

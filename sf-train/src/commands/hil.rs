@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
-use sf_train::hil::{build_firmware, run, Board, HilOptions, HilReport};
+use sf_train::hil::{features_for_blob, firmware_for_blob, run, Board, HilOptions, HilReport};
 use sf_train::quant::golden::Golden;
 
 /// `sf-train hil`.
@@ -22,8 +22,8 @@ pub struct HilCli {
     /// The slot to put it in.
     #[arg(long, value_enum, default_value = "a")]
     pub slot: sf_train::hil::image::Slot,
-    /// A firmware ELF without a model (the default build of firmware-example); by default it
-    /// is built now.
+    /// A firmware ELF without a model (the default build of firmware-example, with its feature
+    /// `universal` for a universal blob); by default it is built now.
     #[arg(long)]
     pub elf: Option<PathBuf>,
     /// Golden vectors to replay on the device (folded and unfolded).
@@ -71,9 +71,15 @@ pub fn hil(a: &HilCli) -> anyhow::Result<ExitCode> {
         Some(e) => e.clone(),
         None => {
             if !a.json {
-                eprintln!("building firmware-example for {} (no model inside) ...", a.board.name());
+                let features = features_for_blob(&blob);
+                let with = if features.is_empty() {
+                    String::new()
+                } else {
+                    format!(", features {}", features.join(","))
+                };
+                eprintln!("building firmware-example for {} (no model inside{with}) ...", a.board.name());
             }
-            build_firmware(a.board, None, &[], None)?
+            firmware_for_blob(a.board, &blob)?
         }
     };
     let golden: Option<Golden> = match &a.golden {

@@ -9,7 +9,7 @@ use anyhow::Context;
 use sf_train::hil::image::{self, Slot};
 use sf_train::hil::link::Link;
 use sf_train::hil::update::{send_update, Interrupt};
-use sf_train::hil::{build_firmware, Board};
+use sf_train::hil::{firmware_for_blob, Board};
 
 /// `sf-train update`.
 #[derive(clap::Args)]
@@ -61,7 +61,9 @@ pub fn update(a: &UpdateCli) -> anyhow::Result<ExitCode> {
                 }
                 None => None,
             };
-            let elf = build_firmware(a.board, None, &[], None)?;
+            // The emulated board runs a build that serves the new model (feature `universal`
+            // for a universal one); a universal boot model is then served as well.
+            let elf = firmware_for_blob(a.board, &blob)?;
             let file = match &boot {
                 Some(b) => Some(sf_train::hil::SlotFile::write(a.board, b, Slot::A, 1)?),
                 None => None,

@@ -51,3 +51,23 @@ pub fn build_firmware(
     anyhow::ensure!(status.success(), "building firmware-example for {} failed", board.name());
     Ok(target.join(board.target()).join("release").join("firmware-example"))
 }
+
+/// The firmware features a model-less build needs to serve `blob`: `universal` for a universal
+/// model (kind 3), which the default builds leave out for flash; none otherwise (a blob that
+/// does not parse gets the default build, which reports it at boot).
+pub fn features_for_blob(blob: &[u8]) -> &'static [&'static str] {
+    match sf_infer::blob::BlobView::new_checked(blob).map(|v| v.kind()) {
+        Ok(sf_infer::ModelKind::Universal) => &["universal"],
+        _ => &[],
+    }
+}
+
+/// The model-less firmware for `board` that serves `blob` ([`features_for_blob`]), built now.
+/// A build with features goes to its own target dir under the firmware's `target/`, so it never
+/// replaces the default build's ELF that another run may be using.
+pub fn firmware_for_blob(board: Board, blob: &[u8]) -> anyhow::Result<PathBuf> {
+    let features = features_for_blob(blob);
+    let dir = (!features.is_empty())
+        .then(|| repo_root().join("firmware-example").join("target").join(features.join("-")));
+    build_firmware(board, None, features, dir.as_deref())
+}

@@ -30,7 +30,7 @@ use sf_infer::wire::{DeviceMsg, HostMsg};
 use sf_infer::{Input, Model};
 
 pub use board::{repo_root, Board};
-pub use build::build_firmware;
+pub use build::{build_firmware, features_for_blob, firmware_for_blob};
 pub use faults::Fault;
 pub use report::{HilReport, Spread, TaskResult};
 
