@@ -4,7 +4,22 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-step() { printf '\n==> %s\n' "$*"; }
+# Each step prints its name, and the previous step's wall time, so a slow step shows in CI's log.
+suite_start=$SECONDS
+step_start=$SECONDS
+step_name=""
+step_end() {
+    [ -n "$step_name" ] && printf '<== %s: %d s (suite %d s)\n' "$step_name" $((SECONDS - step_start)) $((SECONDS - suite_start))
+    return 0
+}
+step() {
+    step_end
+    step_name=$*
+    step_start=$SECONDS
+    printf '\n==> %s\n' "$*"
+}
+# Checks skipped because something outside the repository is missing; named in the closing line.
+skipped=0
 
 THUMB_TARGETS=(thumbv6m-none-eabi thumbv7m-none-eabi thumbv7em-none-eabihf)
 
@@ -48,6 +63,23 @@ step "tests (host workspace, all features)"
 test_log=$(mktemp)
 cargo test --workspace --all-features 2>&1 | tee "$test_log"
 
+step "feature sets: each crate's default features, and each feature on its own"
+# The run above builds everything with --all-features; a user of the crate gets its defaults,
+# so those are tested in full, and every other feature alone is at least compiled with its tests.
+cargo test -p sf-infer 2>&1 | tee -a "$test_log" | grep -E '^(test result|error)'
+for f in universal std; do
+    cargo check -p sf-infer --tests --no-default-features --features "$f" --quiet
+done
+(
+    cd firmware-example
+    for f in f32-baseline update universal flash-selftest; do
+        cargo check --release --features "$f" --quiet
+    done
+    cargo check --release --target thumbv6m-none-eabi --no-default-features --features board-microbit,update --quiet
+    cargo check --release --target thumbv6m-none-eabi --no-default-features --features board-microbit,universal --quiet
+)
+echo "feature sets checked: sf-infer default (tested), universal, std; firmware-example f32-baseline, update, universal, flash-selftest"
+
 step "sf-infer on every thumb target, default features: no std anywhere in its tree"
 for t in "${THUMB_TARGETS[@]}"; do
     cargo build -p sf-infer --release --target "$t"
@@ -73,18 +105,35 @@ step "kernels: the shipped firmware runs the assembly kernels (disassembly check
 step "CMSIS-NN peer: the same network through CMSIS-NN's kernels, checked against sf-infer on the device"
 # bench/cmsis-peer exits non-zero when the peer's trunk activations, ψ or folded outputs differ
 # from sf-infer's (bench/results/mcu.md states the relation per layer); bench/mcu.sh times it.
-peer_log=$(mktemp)
-for b in "thumbv7em-none-eabihf board-mps2-an386" "thumbv7m-none-eabi board-lm3s6965evb" "thumbv6m-none-eabi board-microbit"; do
-    read -r target feature <<<"$b"
-    if ! (cd bench/cmsis-peer && cargo run --release --quiet --target "$target" --no-default-features \
-        --features "$feature" </dev/null >"$peer_log" 2>&1); then
-        tail -20 "$peer_log" >&2
-        echo "cmsis-peer on $feature failed (log above)" >&2
-        exit 1
-    fi
-    echo "cmsis-peer $feature: outputs checked, $(grep -c . "$peer_log") report lines"
-done
-rm -f "$peer_log"
+# CMSIS-NN is Arm's tree, not this repository's: it is found at $CMSIS_NN, else at
+# ../shared/peers/cmsis-nn beside the clone. Without it the step is skipped and counted as such,
+# except under CI=true, where it must run.
+if [ -z "${CMSIS_NN:-}" ] && [ -d ../shared/peers/cmsis-nn ]; then
+    CMSIS_NN=$(cd ../shared/peers/cmsis-nn && pwd)
+fi
+if [ -n "${CMSIS_NN:-}" ] && [ -f "$CMSIS_NN/Include/arm_nnfunctions.h" ]; then
+    export CMSIS_NN
+    peer_log=$(mktemp)
+    for b in "thumbv7em-none-eabihf board-mps2-an386" "thumbv7m-none-eabi board-lm3s6965evb" "thumbv6m-none-eabi board-microbit"; do
+        read -r target feature <<<"$b"
+        if ! (cd bench/cmsis-peer && cargo run --release --quiet --target "$target" --no-default-features \
+            --features "$feature" </dev/null >"$peer_log" 2>&1); then
+            tail -20 "$peer_log" >&2
+            echo "cmsis-peer on $feature failed (log above)" >&2
+            exit 1
+        fi
+        echo "cmsis-peer $feature: outputs checked, $(grep -c . "$peer_log") report lines"
+    done
+    rm -f "$peer_log"
+elif [ "${CI:-}" = true ]; then
+    echo "CMSIS-NN not found (CMSIS_NN=${CMSIS_NN:-unset}, no ../shared/peers/cmsis-nn): CI must run the peer check" >&2
+    exit 1
+else
+    echo "SKIPPED: CMSIS-NN not found (CMSIS_NN=${CMSIS_NN:-unset}, no ../shared/peers/cmsis-nn)."
+    echo "  To run it: CMSIS_NN=/path/to/CMSIS-NN ./scripts/test.sh  (a checkout of github.com/ARM-software/CMSIS-NN;"
+    echo "  the step compiles Source/FullyConnectedFunctions and Source/NNSupportFunctions from it)."
+    skipped=$((skipped + 3))
+fi
 
 step "no-panic proof: a probe calling sf-infer's whole public API must link without a panic handler"
 ./scripts/no-panic.sh
@@ -99,5 +148,8 @@ SUDO=$([ "$(id -u)" -eq 0 ] && echo "" || echo sudo)
 $SUDO env SF_TRAIN="$PWD/target/debug/sf-train" ./scripts/slurm-test.sh
 
 echo
-# One closing line for the whole suite, summed over every cargo test binary.
-awk '/^test result:/ { p += $4; f += $6 } END { printf "tests: %d passed, %d failed\n", p, f }' "$test_log"
+step_end
+# One closing line for the whole suite, summed over every cargo test binary, plus the checks
+# skipped above for want of something outside the repository.
+awk -v skipped="$skipped" '/^test result:/ { p += $4; f += $6; s += $8 }
+    END { printf "tests: %d passed, %d failed, %d skipped\n", p, f, s + skipped }' "$test_log"

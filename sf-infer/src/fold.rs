@@ -599,6 +599,7 @@ mod tests {
         assert!(fast_runs > 300, "the fast path ran {fast_runs} of 400 times (wide {wide})");
     }
 
+    #[cfg(feature = "universal")]
     #[test]
     fn int32_halves_round_trip() {
         for x in [0, 1, -1, 65535, 65536, -65536, i32::MAX, i32::MIN, 388_620, -388_620] {
