@@ -32,7 +32,7 @@ pub const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 /// The kind of model a blob holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ModelKind {
-    /// A fixed-point table ψ[policy][state][action][feature] of int16.
+    /// A fixed-point table `ψ[policy][state][action][feature]` of int16.
     Tabular,
     /// A quantized MLP: int8 weights, int32 accumulators, int16 ψ outputs.
     Mlp,
@@ -41,7 +41,7 @@ pub enum ModelKind {
     Mlp16,
     /// A universal network ψ(s, a, z) (USFA): int8 trunk on `[obs; z]` with the task columns
     /// stored apart, one int8 ψ head, and the training task vectors as fixed GPI candidates
-    /// ([`crate::universal`]).
+    /// (module `universal`, feature `universal`).
     Universal,
 }
 

@@ -20,7 +20,7 @@
 //! | [`multiply_by_quantized_multiplier`] | ≤ 1 output LSB (≤ ½ when `shift ≥ 0`), before saturation |
 //! | [`requantize_i8`] / [`requantize_i16`] | as above, plus the documented clamp to the output range |
 //! | [`dot_q`] | 0: exact in `i64` |
-//! | quantizing a real `x` to Q-format (host, [`crate::quantize`]) | ≤ ½ LSB = `2^-(f+1)` |
+//! | quantizing a real `x` to Q-format (host, module `quantize`) | ≤ ½ LSB = `2^-(f+1)` |
 
 /// The smallest requantization shift a blob may hold.
 pub const SHIFT_MIN: i8 = -31;

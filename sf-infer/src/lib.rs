@@ -75,8 +75,20 @@
 //! ```
 //!
 //! ## Features
-//! - `std` (off by default): enables [`quantize`] and [`writer`]. The device build never
-//!   needs it; CI builds the default features for thumbv6m, thumbv7m and thumbv7em.
+//! - `universal` (off by default): the [`universal`] model kind (USFA, blob kind 3), about
+//!   6 KiB of Cortex-M flash; without it a kind-3 blob is refused with
+//!   [`Error::UniversalUnsupported`].
+//! - `std` (off by default, implies `universal`): enables [`quantize`] and [`writer`]. The device
+//!   build never needs it; CI builds the default features for thumbv6m, thumbv7m and thumbv7em.
+//!
+// The links to feature-gated modules resolve when the feature is on, and point at the list
+// above when it is off.
+#![cfg_attr(feature = "universal", doc = "[`universal`]: crate::universal")]
+#![cfg_attr(not(feature = "universal"), doc = "[`universal`]: #features")]
+#![cfg_attr(feature = "std", doc = "[`quantize`]: crate::quantize")]
+#![cfg_attr(not(feature = "std"), doc = "[`quantize`]: #features")]
+#![cfg_attr(feature = "std", doc = "[`writer`]: crate::writer")]
+#![cfg_attr(not(feature = "std"), doc = "[`writer`]: #features")]
 #![no_std]
 #![deny(unsafe_code)]
 

@@ -278,7 +278,7 @@ impl<'a> MlpModel<'a> {
         self.trunk_runs() * self.trunk_size().1 + head_rows * self.head_inputs() + head_rows
     }
 
-    /// Integer multiply-accumulates per [`MlpModel::gpi_folded`] call: trunk(s) plus one
+    /// Integer multiply-accumulates per [`Model::gpi_folded`](crate::Model::gpi_folded) call: trunk(s) plus one
     /// folded row of `h` weights per (policy, action).
     pub fn macs_per_decision_folded(&self) -> usize {
         self.trunk_runs() * self.trunk_size().1 + self.policies * self.actions * self.head_inputs()

@@ -1,4 +1,4 @@
-//! Tabular successor features: an int16 table ψ[policy][state][action][feature].
+//! Tabular successor features: an int16 table `ψ[policy][state][action][feature]`.
 
 use crate::blob::decode_body;
 use crate::capacity::{MAX_ACTIONS, MAX_FEATURES, MAX_POLICIES};

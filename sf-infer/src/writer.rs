@@ -1,6 +1,6 @@
 //! Host-side blob writer (feature `std`).
 //!
-//! The writer fills the same [`crate::meta`] structs that the parser reads, frames them with
+//! The writer fills the same `meta` structs (private) that the parser reads, frames them with
 //! the header and CRC of [`crate::blob`], and then parses its own output, so it can never emit
 //! a blob that `Model::from_bytes` would reject.
 
@@ -29,7 +29,7 @@ pub struct TabularSpec {
     pub psi_frac_bits: u8,
     /// Fractional bits of w.
     pub w_frac_bits: u8,
-    /// ψ[j][s][a][k] flattened as `((j·S + s)·A + a)·d + k`.
+    /// `ψ[j][s][a][k]` flattened as `((j·S + s)·A + a)·d + k`.
     pub psi: Vec<i16>,
 }
 
