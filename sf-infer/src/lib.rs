@@ -81,6 +81,8 @@
 //! - `std` (off by default, implies `universal`): enables [`quantize`] and [`writer`]. The device
 //!   build never needs it; CI builds the default features for thumbv6m, thumbv7m and thumbv7em.
 //!
+//! On docs.rs every feature is documented, each gated item marked with the feature it needs.
+//!
 // The links to feature-gated modules resolve when the feature is on, and point at the list
 // above when it is off.
 #![cfg_attr(feature = "universal", doc = "[`universal`]: crate::universal")]
@@ -89,6 +91,7 @@
 #![cfg_attr(not(feature = "std"), doc = "[`quantize`]: #features")]
 #![cfg_attr(feature = "std", doc = "[`writer`]: crate::writer")]
 #![cfg_attr(not(feature = "std"), doc = "[`writer`]: #features")]
+#![cfg_attr(docsrs, feature(doc_cfg))]
 #![no_std]
 #![deny(unsafe_code)]
 
@@ -112,13 +115,16 @@ pub mod scratch;
 pub mod tabular;
 pub mod task;
 #[cfg(feature = "universal")]
+#[cfg_attr(docsrs, doc(cfg(feature = "universal")))]
 pub mod universal;
 pub mod update;
 pub mod wire;
 
 #[cfg(feature = "std")]
+#[cfg_attr(docsrs, doc(cfg(feature = "std")))]
 pub mod quantize;
 #[cfg(feature = "std")]
+#[cfg_attr(docsrs, doc(cfg(feature = "std")))]
 pub mod writer;
 
 pub use blob::{BlobView, ModelKind};

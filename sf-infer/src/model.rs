@@ -34,6 +34,7 @@ pub enum Model<'a> {
     Mlp(MlpModel<'a>),
     /// A universal network ψ(s, a, z) with GPI over `{w} ∪ {w_j}` ([`crate::universal`]).
     #[cfg(feature = "universal")]
+    #[cfg_attr(docsrs, doc(cfg(feature = "universal")))]
     Universal(UniversalModel<'a>),
 }
 
