@@ -134,3 +134,8 @@ pub use gpi::Decision;
 pub use model::{Input, Model};
 pub use scratch::Scratch;
 pub use task::Task;
+
+// The crate README's example runs as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctest;
