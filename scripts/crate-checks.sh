@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# sf-infer as crates.io and docs.rs present it (issue 30, section 6):
+# sf-infer as crates.io and docs.rs present it:
 #  1. rustdoc without warnings (-D warnings) for the default features, each feature alone and
 #     all features: intra-doc links to feature-gated items must resolve in every set;
 #  2. the docs.rs build (nightly, --cfg docsrs: feature badges), if a nightly toolchain exists;

@@ -141,6 +141,10 @@ step "no-panic proof: a probe calling sf-infer's whole public API must link with
 step "fuzz smoke run: 60 s per target (the recorded 10-minute runs are in bench/results/fuzz.md)"
 ./scripts/fuzz.sh 60
 
+step "sf-infer as published: rustdoc -D warnings per feature set, the docs.rs build, cargo publish --dry-run"
+# After the fuzz step, which installs the nightly toolchain the docs.rs build uses.
+./scripts/crate-checks.sh
+
 step "sweep on a real Slurm: one node on localhost, 2 configs x 2 seeds of the smoke sweep"
 # The daemons run as root (through sudo for another user); the jobs run the sf-train that the
 # tests above built.
