@@ -27,14 +27,37 @@ echo "==> build fuzz targets"
 cargo +nightly fuzz build
 
 mkdir -p artifacts
-summary=()
-failed=0
-for t in "${targets[@]}"; do
-    echo "==> fuzz $t for ${secs}s"
-    log="artifacts/$t.log"
+# libFuzzer runs one thread per target, so the targets run side by side, as many at once as
+# there are cores (FUZZ_JOBS overrides): the same seconds per target, less wall time.
+jobs=${FUZZ_JOBS:-$(nproc)}
+fuzz_one() {
+    local t=$1 log="artifacts/$1.log"
     # -timeout: an input that runs for more than 10 s is a hang and fails the run like a crash.
     if cargo +nightly fuzz run "$t" "corpus/$t" -- \
         -max_total_time="$secs" -timeout=10 -print_final_stats=1 >"$log" 2>&1; then
+        echo ok >"artifacts/$t.status"
+    else
+        echo crash >"artifacts/$t.status"
+    fi
+}
+running=0
+for t in "${targets[@]}"; do
+    echo "==> fuzz $t for ${secs}s"
+    rm -f "artifacts/$t.status"
+    fuzz_one "$t" &
+    running=$((running + 1))
+    if [ "$running" -ge "$jobs" ]; then
+        wait -n
+        running=$((running - 1))
+    fi
+done
+wait
+
+summary=()
+failed=0
+for t in "${targets[@]}"; do
+    log="artifacts/$t.log"
+    if [ "$(cat "artifacts/$t.status" 2>/dev/null)" = ok ]; then
         result="no crash"
     else
         result="CRASH (see fuzz/$log and fuzz/artifacts/$t/)"
