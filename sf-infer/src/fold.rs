@@ -9,9 +9,11 @@
 //! Q ≈ Σ_i V_i·x̃_i + C,   V_i = Σ_k M_k·W_ki·w_k,   C = Σ_k M_k·b_k·w_k
 //! ```
 //!
-//! [`FoldedTask`] stores `v_i = round(V_i·2^E)` as int16 and `c = round(C·2^E)` as int64, with
-//! one exponent `E` per (j, a) chosen so that `max_i |v_i|` uses the int16 range (or lower, if
-//! `c` would not fit an `i64` otherwise). A decision is
+//! [`FoldedTask`] stores `v_i = round(V_i·2^E)` as int16 and `c = round(C·2^E)` as int64 (the
+//! sum `C` rounded once, not term by term), with one exponent `E` per (j, a) chosen so that
+//! `max_i |v_i|` uses the int16 range: the largest E at which every `V_i·2^E` rounds inside
+//! ±32767, so no `v_i` is clamped (or lower, if `c` would not fit an `i64` otherwise). A
+//! decision is
 //! then `Q = round((Σ_i v_i·x̃_i + c)·2^-E)`: the trunk plus `P·A·h` MACs instead of
 //! `P·A·d·h` (+ `P·A·d` for ψ·w). The sum `Σ v_i·x̃_i` is exact in `i32`:
 //! `32767 · 255 · 256 < 2^31`.
@@ -25,9 +27,12 @@
 //! errs by at most [`FoldedTask::error_bound`] Q-LSBs: `(255·h + 1)·2^-E + ½`, rounded up. The
 //! unfolded Q errs by at most `Σ_k |w_k|` (1 LSB per ψ, before the int16 clamp). So folded and
 //! unfolded Q differ by at most the sum of the two, and their GPI decisions agree unless two
-//! candidates are closer than twice that. Two documented saturations sit outside the bound: an
-//! `E` clamped to [`EXP_MIN`] (a head whose one activation step moves Q by more than 2^46
-//! Q-LSBs, which a quantizer never emits) and the unfolded ψ's int16 clamp.
+//! candidates are closer than twice that. The terms of the bound: each `v_i` is within ½ LSB of
+//! `V_i·2^E` (¾ on the fast path of `fold_row`), at most 255 times per column; `c` within ½ of
+//! `C·2^E`; the final rounding ½. Three documented saturations sit outside the bound: an `E`
+//! clamped to [`EXP_MIN`] (a head whose one activation step moves Q by more than 2^46 Q-LSBs,
+//! which a quantizer never emits), the unfolded ψ's int16 clamp, and the folded Q's own `i64`
+//! range (a real Q beyond ±2^63 Q-LSBs, where every ψ would be far past its int16 clamp).
 
 use crate::capacity::MAX_FEATURES;
 use crate::dense::Dense;
@@ -324,8 +329,9 @@ fn join_i32(lo: i16, hi: i16) -> i32 {
 /// unit of its real value, so `|X'_i − X_i| < err = 128·(rows with w_k ≠ 0)`, where
 /// `V_i = X_i·2^(top − 31 + r)`.
 ///
-/// The exponent E is the exact fold's whenever the bit length of `max_i |X_i|` is certain from
-/// `max_i |X'_i| ± err`, and each `v_i = round(X'_i·2^g)` is then within
+/// The exponent E is the exact fold's whenever the bit length of `max_i |X_i|`, and whether its
+/// `v` would round up to 2^15 ([`rounds_past_i16`]), are certain from `max_i |X'_i| ± err`,
+/// and each `v_i = round(X'_i·2^g)` is then within
 /// `½ + err·2^g ≤ ¾` LSB of `V_i·2^E` when `g ≤ −2 − bits(err)`, inside the bound of the module
 /// doc. Otherwise (a head whose columns nearly cancel) the exact `i128` path runs. The `i128`
 /// path is exact; this one exists because folding is `P·A·d·h` terms per task, and on a
@@ -401,8 +407,19 @@ fn fold_row_fast(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> Option<(i64, i8)
     if s_max <= err || bits(s_max - err) != bits(s_max + err) {
         return None;
     }
+    // The exponent that puts max_i |X_i| just below 2^15, one lower where it would round up
+    // to 2^15 (the exact fold's choice, so only where X'_max ± err agree on it).
     let exp = 46 - bits(s_max) - r - top;
-    let exp = exp.min(bias_exp_cap(head, w)).clamp(i32::from(EXP_MIN), i32::from(EXP_MAX));
+    let g = r + top - 31 + exp;
+    let (low, high) = (
+        rounds_past_i16(u128::from(s_max - err), g),
+        rounds_past_i16(u128::from(s_max.saturating_add(err)), g),
+    );
+    if low != high {
+        return None;
+    }
+    let exp =
+        (exp - i32::from(high)).min(bias_exp_cap(head, w)).clamp(i32::from(EXP_MIN), i32::from(EXP_MAX));
     let g = r + top - 31 + exp;
     if g > -2 - bits(err) {
         return None;
@@ -421,7 +438,8 @@ fn fold_row_fast(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> Option<(i64, i8)
 /// otherwise a head whose weights sit only in rows of tiny scale (a large E) and whose bias
 /// sits in a row of larger scale saturated `c`, and the folded Q left the error bound (see
 /// `tests/fuzz_regressions.rs`). It never binds for a quantizer's heads, where `c` is far
-/// below `2^57`, and it is at least −18 > [`EXP_MIN`] (`|b·m·w| < 2^77`, `s ≤ 30`).
+/// below `2^57`, and it is at least −20 > [`EXP_MIN`]: the bit lengths are at most 31 (`|b| ≤
+/// 2^30`), 31 (`m < 2^31`) and 16 (`|w| ≤ 2^15`), and `s ≤ 30`, so `57 − 78 + 1 = −20`.
 fn bias_exp_cap(head: &Dense<'_>, w: &[i16]) -> i32 {
     head.rows()
         .zip(w)
@@ -436,17 +454,37 @@ fn bias_exp_cap(head: &Dense<'_>, w: &[i16]) -> i32 {
         .unwrap_or(i32::MAX)
 }
 
-/// `c = round(C·2^E)`, `C = Σ_k b_k·m_k·w_k·2^(s_k − 31)`: d terms of up to `2^76` each, in
-/// `i128` with saturation ([`bias_exp_cap`] keeps E low enough that it never saturates).
+/// `c = round(C·2^E)`, `C = Σ_k b_k·m_k·w_k·2^(s_k − 31)`, rounded once (half away from
+/// zero), exactly: each term `t_k·2^(e_k)` (`|t_k| < 2^77`, `e_k = s_k − 31 + E`) is split
+/// into its floor, summed in an `i128`, and its fraction, summed in units of `2^-96` in a
+/// `u128` whose carries move into the integer part. `−e_k ≤ 31 − SHIFT_MIN − EXP_MIN = 93 <
+/// 96`, so every fraction is held without loss. [`bias_exp_cap`] keeps E low enough that the
+/// integer part stays below `32·2^57` (saturated past `i64`, which it never reaches).
 fn fold_bias(head: &Dense<'_>, w: &[i16], exp: i32) -> i64 {
-    let c: i128 = head
-        .rows()
-        .zip(w)
-        .map(|((_, b, m, s), &wk)| {
-            let t = i128::from(b) * i128::from(m) * i128::from(wk);
-            shift_round_i128(t, i32::from(s) - 31 + exp)
-        })
-        .fold(0i128, i128::saturating_add);
+    const FRAC: u32 = 96;
+    const MASK: u128 = (1u128 << FRAC) - 1;
+    let (mut int, mut frac) = (0i128, 0u128);
+    for ((_, b, m, s), &wk) in head.rows().zip(w) {
+        let t = i128::from(i64::from(b) * i64::from(m)) * i128::from(wk);
+        let e = i32::from(s) - 31 + exp;
+        if e >= 0 {
+            int = int.saturating_add(shift_round_i128(t, e));
+        } else {
+            let n = (-e).min(127) as u32;
+            // t = q·2^n + rem with 0 ≤ rem < 2^n: the floor, then the fraction rem·2^-n.
+            let q = t >> n;
+            let rem = (t - (q << n)) as u128;
+            let f = if n <= FRAC { rem << (FRAC - n) } else { rem >> (n - FRAC) };
+            int = int.saturating_add(q);
+            frac += f;
+            int = int.saturating_add((frac >> FRAC) as i128);
+            frac &= MASK;
+        }
+    }
+    // C·2^E = int + frac·2^-96 with 0 ≤ frac < 2^96: half away from zero.
+    let half = 1u128 << (FRAC - 1);
+    let up = if int >= 0 { frac >= half } else { frac > half };
+    let c = int.saturating_add(i128::from(up));
     c.clamp(i128::from(i64::MIN), i128::from(i64::MAX)) as i64
 }
 
@@ -470,7 +508,10 @@ fn fold_row_exact(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> (i64, i8) {
     // Put the largest |S_i| just below 2^15 after scaling by 2^(base − 31 + E).
     let bits = 128 - s_max.leading_zeros() as i32;
     let exp = if s_max == 0 { 0 } else { 46 - bits - base };
-    let exp = exp.min(bias_exp_cap(head, w)).clamp(i32::from(EXP_MIN), i32::from(EXP_MAX));
+    // One lower where the largest |S_i| would round up to 2^15, which int16 cannot hold.
+    let over = s_max != 0 && rounds_past_i16(s_max, base - 31 + exp);
+    let exp =
+        (exp - i32::from(over)).min(bias_exp_cap(head, w)).clamp(i32::from(EXP_MIN), i32::from(EXP_MAX));
     let g = base - 31 + exp;
     let cols = v.len();
     for (p, out) in v.iter_mut().enumerate() {
@@ -478,6 +519,22 @@ fn fold_row_exact(head: &Dense<'_>, w: &[i16], v: &mut [i16]) -> (i64, i8) {
             .clamp(-i128::from(i16::MAX), i128::from(i16::MAX)) as i16;
     }
     (fold_bias(head, w, exp), exp as i8)
+}
+
+/// Whether `mag·2^g` rounds (half away from zero) to 2^15 or more: whether it is at least
+/// 32767.5, that is `mag·2^(g+1) ≥ 65535`. A `v` there would not fit int16, so the fold takes
+/// the next lower exponent instead of clamping it to 32767 (an error of up to one LSB on top of
+/// the rounding's half).
+fn rounds_past_i16(mag: u128, g: i32) -> bool {
+    let n = -(g + 1);
+    if n <= 0 {
+        // mag·2^k, k = g + 1 ≥ 0: at least 65535 once mag ≥ 65535 or k ≥ 16 (mag ≠ 0).
+        let k = (-n) as u32;
+        mag != 0 && (mag >= 65535 || k >= 16 || (mag << k) >= 65535)
+    } else {
+        // floor(mag / 2^n) ≥ 65535 exactly when mag ≥ 65535·2^n (65535 is an integer).
+        mag.checked_shr(n as u32).unwrap_or(0) >= 65535
+    }
 }
 
 /// `s − base` as a shift amount (0..=61 for valid blobs).
@@ -650,5 +707,331 @@ mod tests {
         assert_eq!(shift_round_i128(-3, 126), i128::MIN);
         assert_eq!(shift_round_i64(i64::MAX, 1), i64::MAX);
         assert_eq!(shift_round_i128(i128::MIN, -1), -(1i128 << 126));
+    }
+}
+
+/// The bound of [`FoldedTask::error_bound`] against an independent `f64` evaluation of the
+/// linear Q, on hand-made heads and on random blobs at the format's extremes.
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::indexing_slicing, clippy::panic)]
+mod bound_tests {
+    extern crate std;
+    use super::*;
+    use std::vec::Vec;
+
+    /// One head row: natural-order weights, bias, multiplier and shift, as a blob stores them.
+    #[derive(Debug, Clone)]
+    struct Row {
+        weights: Vec<i16>,
+        bias: i32,
+        multiplier: i32,
+        shift: i8,
+    }
+
+    /// The real value of the linear Q the fold approximates, in Q-LSBs, and a bound on the
+    /// `f64` evaluation's own rounding error: `Σ_k m_k·2^(s_k − 31)·(b_k + Σ_i W_ki·x̃_i)·w_k`.
+    /// Each accumulator is an exact integer in `f64` (< 2^31), each term two roundings, the sum
+    /// d more: the error is at most `(d + 2)·2^-53·Σ_k |term_k|`, doubled here.
+    fn linear_q(rows: &[Row], w: &[i16], xt: &[i32]) -> (f64, f64) {
+        let (mut q, mut abs) = (0f64, 0f64);
+        for (row, &wk) in rows.iter().zip(w) {
+            let acc = f64::from(row.bias)
+                + row.weights.iter().zip(xt).map(|(&a, &x)| f64::from(a) * f64::from(x)).sum::<f64>();
+            let scale = f64::from(row.multiplier) * 2f64.powi(i32::from(row.shift) - 31);
+            let term = scale * acc * f64::from(wk);
+            q += term;
+            abs += term.abs();
+        }
+        (q, (rows.len() as f64 + 2.0) * abs * 2f64.powi(-52))
+    }
+
+    /// `(folded Q, error_bound, E)` of one int8 head block `rows` with `w`, at the centred
+    /// input `xt` (natural order, the same as kernel order for one column).
+    fn fold_one(rows: &[Row], w: &[i16], xt: &[i16]) -> (i64, i64, i8) {
+        let cols = xt.len();
+        assert_eq!(cols, 1, "int8 kernel order is the natural order for one column only");
+        let weights: Vec<u8> = rows.iter().flat_map(|r| r.weights.iter().map(|&x| x as i8 as u8)).collect();
+        let bias: Vec<u8> = rows.iter().flat_map(|r| r.bias.to_le_bytes()).collect();
+        let mult: Vec<u8> = rows.iter().flat_map(|r| r.multiplier.to_le_bytes()).collect();
+        let shift: Vec<u8> = rows.iter().map(|r| r.shift as u8).collect();
+        let head = Dense { weights: &weights, bias: &bias, multiplier: &mult, shift: &shift, cols };
+        let task = Task::new(w).unwrap();
+        let mut folded = FoldedTask::<4, 1>::new();
+        folded.fold_rows(&task, 1, cols, |_| Ok(head)).unwrap();
+        let mut q = None;
+        folded.for_each_q(0, 1, 1, cols, xt, |_, v| q = Some(v)).unwrap();
+        (q.unwrap(), folded.error_bound(0).unwrap(), folded.exponent(0).unwrap())
+    }
+
+    /// The review's counterexample (issue 30, section 8): P = A = 1, d = 32, one input with
+    /// x̃ = 255. Row 0 has W = 1, m = 2^31 − 1, s = 0 and w = 16384, so `V·2^E` is just below
+    /// 2^15 and its rounding reached 32768; rows 1-31 have W = 0, b = 1, m = ⌊1.49·2^30⌋ and
+    /// w = 1, so each rounded its bias term down by 0.49. Before the fix the folded Q was
+    /// 4177808 against a real 4177943.093 (|err| = 135.093 > the bound 129).
+    fn counterexample() -> (Vec<Row>, Vec<i16>) {
+        let mut rows = std::vec![Row { weights: std::vec![1], bias: 0, multiplier: i32::MAX, shift: 0 }];
+        let m = (1.49 * f64::from(1 << 30)) as i32;
+        rows.extend((1..32).map(|_| Row { weights: std::vec![0], bias: 1, multiplier: m, shift: 0 }));
+        let mut w = std::vec![1i16; 32];
+        w[0] = 16384;
+        (rows, w)
+    }
+
+    #[test]
+    fn the_counterexample_is_inside_the_bound() {
+        let (rows, w) = counterexample();
+        let (real, slack) = linear_q(&rows, &w, &[255]);
+        assert!((real - 4_177_943.093).abs() < 1e-3, "real linear Q {real}");
+        let (q, bound, e) = fold_one(&rows, &w, &[255]);
+        let err = (q as f64 - real).abs();
+        std::println!("folded Q={q}, real linear Q={real:.3}, |err|={err:.3}, error_bound={bound}, E={e}");
+        assert!(err <= bound as f64 + slack, "|err| = {err:.3} > bound {bound} (E = {e})");
+    }
+
+    /// Builds the int8 (`wide = false`) or int16 head of `rows` (one column).
+    fn head_bytes(rows: &[Row], wide: bool) -> [Vec<u8>; 4] {
+        let weights = rows
+            .iter()
+            .flat_map(|r| {
+                if wide {
+                    r.weights[0].to_le_bytes().to_vec()
+                } else {
+                    std::vec![r.weights[0] as i8 as u8]
+                }
+            })
+            .collect();
+        [
+            weights,
+            rows.iter().flat_map(|r| r.bias.to_le_bytes()).collect(),
+            rows.iter().flat_map(|r| r.multiplier.to_le_bytes()).collect(),
+            rows.iter().map(|r| r.shift as u8).collect(),
+        ]
+    }
+
+    /// At the int16 edge, where `V·2^E` would round up to 32768, the fold takes the next lower
+    /// E instead of clamping `v` to 32767: the exact path on the counterexample (E = 0, `v =
+    /// round(16383.99998)`, `c = round(23.095)`), and both paths, agreeing, on heads where the
+    /// fast one is certain (`V·2^E = 2^15·(1 − 2^-21)` before the change).
+    #[test]
+    fn the_fold_lowers_the_exponent_at_the_int16_edge() {
+        let (rows, w) = counterexample();
+        let [weights, bias, mult, shift] = head_bytes(&rows, false);
+        let head = Dense { weights: &weights, bias: &bias, multiplier: &mult, shift: &shift, cols: 1 };
+        let mut v = [0i16; 1];
+        assert_eq!(fold_row(&head, &w, &mut v), (23, 0));
+        assert_eq!(v, [16384]);
+
+        for (wide, weight) in [(false, -128i16), (true, 16384), (true, i16::MIN)] {
+            let mut rows = rows.clone();
+            rows[0].weights[0] = weight;
+            rows[0].multiplier = i32::MAX - 1023;
+            let [weights, bias, mult, shift] = head_bytes(&rows, wide);
+            let head = Dense { weights: &weights, bias: &bias, multiplier: &mult, shift: &shift, cols: 1 };
+            assert_eq!(head.wide(), wide);
+            let (mut a, mut b) = ([0i16; 1], [0i16; 1]);
+            let exact = fold_row_exact(&head, &w, &mut b);
+            let fast = fold_row_fast(&head, &w, &mut a);
+            assert_eq!(fast, Some(exact), "W = {weight}: the fast path runs and agrees");
+            assert_eq!(a, b, "W = {weight}");
+            let big_v = f64::from(weight) * f64::from(rows[0].multiplier) * 2f64.powi(-31) * 16384.0;
+            let e = i32::from(exact.1);
+            let scaled = big_v * 2f64.powi(e);
+            assert_eq!(f64::from(b[0]), scaled.round(), "W = {weight}: v = round(V·2^E), not clamped");
+            assert!((big_v * 2f64.powi(e + 1)).abs() >= 32767.5, "W = {weight}: E + 1 would not fit");
+        }
+    }
+
+    /// [`bias_exp_cap`] at the format's extremes (`|b| = 2^30`, `m = 2^31 − 1`, `w = −2^15`,
+    /// `s = 30`) is −20, its documented minimum, above [`EXP_MIN`].
+    #[test]
+    fn the_bias_exponent_cap_is_at_least_minus_20() {
+        use crate::fixed::{BIAS_LIMIT, SHIFT_MAX};
+        let bias = (-BIAS_LIMIT).to_le_bytes();
+        let mult = i32::MAX.to_le_bytes();
+        let shift = [SHIFT_MAX as u8];
+        let head = Dense { weights: &[0], bias: &bias, multiplier: &mult, shift: &shift, cols: 1 };
+        assert_eq!(bias_exp_cap(&head, &[i16::MIN]), -20);
+        assert!(-20 > i32::from(EXP_MIN));
+        // And c then stays below 2^57 (here (−2^30)·(2^31 − 1)·(−2^15)·2^(−1 − 20) ≈ 2^55).
+        let c = fold_bias(&head, &[i16::MIN], -20);
+        let real = f64::from(BIAS_LIMIT) * f64::from(i32::MAX) * 32768.0 * 2f64.powi(-21);
+        assert!((c as f64 - real).abs() <= 0.5, "c = {c} against {real}");
+    }
+
+    /// `c` is `C·2^E` rounded once: with no weights (E = 0), 31 bias terms of 0.745 each sum
+    /// to 23.095, so c must be 23; rounding each term gave 31.
+    #[test]
+    fn the_bias_is_rounded_once() {
+        let (mut rows, mut w) = counterexample();
+        rows[0].weights[0] = 0;
+        w[0] = 1;
+        let (real, _) = linear_q(&rows, &w, &[0]);
+        let (q, _, e) = fold_one(&rows, &w, &[0]);
+        assert_eq!(e, 0);
+        assert_eq!(q, real.round() as i64, "folded Q {q} against the real {real:.4}");
+        assert_eq!(q, 23);
+    }
+
+    /// Random blobs at the format's extremes: multipliers near 2^31 − 1, shifts at their limits,
+    /// biases at ±[`crate::fixed::BIAS_LIMIT`], w at ±full scale, x̃ at 0 and ±255, up to
+    /// [`MAX_FEATURES`] rows; every folded row of every one within its `error_bound` of the
+    /// `f64` linear Q (rows with `E =` [`EXP_MIN`], the documented saturation, excepted).
+    #[cfg(feature = "std")]
+    mod blobs {
+        use super::*;
+        use crate::fixed::{BIAS_LIMIT, MULTIPLIER_MIN, SHIFT_MAX, SHIFT_MIN};
+        use crate::mlp::{HeadBits, InputQuant, TrunkLayout};
+        use crate::writer::{write_mlp, DenseSpec, MlpSpec};
+        use crate::{Input, Model, Scratch};
+        use proptest::prelude::*;
+        use std::vec;
+
+        fn multiplier() -> impl Strategy<Value = i32> {
+            prop_oneof![
+                2 => Just(i32::MAX),
+                2 => (i32::MAX - 1023)..=i32::MAX,
+                1 => Just(MULTIPLIER_MIN),
+                1 => Just((1.49 * f64::from(1 << 30)) as i32),
+                1 => MULTIPLIER_MIN..=i32::MAX,
+            ]
+        }
+
+        fn shift() -> impl Strategy<Value = i8> {
+            prop_oneof![Just(SHIFT_MIN), Just(SHIFT_MAX), Just(0), SHIFT_MIN..=SHIFT_MAX, SHIFT_MIN..=8]
+        }
+
+        fn bias() -> impl Strategy<Value = i32> {
+            prop_oneof![
+                Just(0),
+                Just(1),
+                Just(BIAS_LIMIT),
+                Just(-BIAS_LIMIT),
+                -BIAS_LIMIT..=BIAS_LIMIT,
+                -1000..=1000i32,
+            ]
+        }
+
+        fn weight(wide: bool) -> impl Strategy<Value = i16> {
+            let (lo, hi) = if wide { (i16::MIN, i16::MAX) } else { (-128, 127) };
+            prop_oneof![Just(lo), Just(hi), Just(1), Just(-1), Just(0), lo..=hi]
+        }
+
+        fn task_weight() -> impl Strategy<Value = i16> {
+            prop_oneof![
+                Just(i16::MIN),
+                Just(i16::MAX),
+                Just(-i16::MAX),
+                Just(16384),
+                Just(-16384),
+                Just(1),
+                Just(0),
+                any::<i16>(),
+            ]
+        }
+
+        /// A centred input x̃: the extremes 0 and ±255 or any value between.
+        fn centred() -> impl Strategy<Value = i32> {
+            prop_oneof![2 => Just(255), 2 => Just(-255), 1 => Just(0), 1 => -255..=255i32]
+        }
+
+        /// One head row of `h` weights; a third of them have no weight at all (bias only).
+        fn row(h: usize, wide: bool) -> impl Strategy<Value = Row> {
+            (prop::collection::vec(weight(wide), h), 0u8..3, bias(), multiplier(), shift()).prop_map(
+                |(mut weights, kind, bias, multiplier, shift)| {
+                    if kind == 0 {
+                        weights.fill(0);
+                    }
+                    Row { weights, bias, multiplier, shift }
+                },
+            )
+        }
+
+        /// `(A, int16 heads, rows, w, x̃)`: `A·d` rows of `h` weights. In half the cases every row
+        /// but the first of each block is one bias-only template with one w (the shape of the
+        /// review's counterexample: their rounding errors add up instead of averaging out, and
+        /// the first row alone sets `V`, which can then sit just below 2^15·2^-E).
+        #[allow(clippy::type_complexity)]
+        fn case() -> impl Strategy<Value = (usize, bool, Vec<Row>, Vec<i16>, Vec<i32>)> {
+            let dims = (
+                1usize..=2,
+                prop_oneof![Just(MAX_FEATURES), 1..=MAX_FEATURES],
+                prop_oneof![3 => Just(1), 1 => 1usize..=16, 1 => Just(64)],
+                any::<bool>(),
+            );
+            dims.prop_flat_map(|(a, d, h, wide)| {
+                (
+                    Just(a),
+                    Just(wide),
+                    prop::collection::vec(row(h, wide), a * d),
+                    prop::collection::vec(task_weight(), d),
+                    prop::collection::vec(centred(), h),
+                    prop::option::of((bias(), multiplier(), shift(), task_weight())),
+                )
+            })
+            .prop_map(|(a, wide, mut rows, mut w, xt, template)| {
+                if let Some((bias, multiplier, shift, wk)) = template {
+                    let d = w.len();
+                    for (k, row) in rows.iter_mut().enumerate() {
+                        if k % d != 0 {
+                            row.weights.fill(0);
+                            (row.bias, row.multiplier, row.shift) = (bias, multiplier, shift);
+                            w[k % d] = wk;
+                        }
+                    }
+                }
+                (a, wide, rows, w, xt)
+            })
+        }
+
+        proptest! {
+            #[test]
+            fn folded_q_is_within_the_bound_of_the_f64_linear_q((a, wide, rows, w, xt) in case()) {
+                let d = w.len();
+                // x = zp + obs (multiplier 2^30, shift 1: M = 1), with zp chosen so that x fits.
+                let zp: Vec<i8> = xt.iter().map(|&t| if t >= 0 { -128 } else { 127 }).collect();
+                let obs: Vec<i16> = xt.iter().map(|&t| t as i16).collect();
+                let spec = MlpSpec {
+                    policies: 1,
+                    actions: a,
+                    features: d,
+                    layout: TrunkLayout::Shared,
+                    obs_frac_bits: 8,
+                    psi_frac_bits: 8,
+                    w_frac_bits: 8,
+                    input_quant: zp.iter().map(|&z| InputQuant { multiplier: 1 << 30, shift: 1, zero_point: z }).collect(),
+                    trunks: vec![vec![]],
+                    heads: vec![DenseSpec {
+                        weights: rows.iter().flat_map(|r| r.weights.iter().copied()).collect(),
+                        bias: rows.iter().map(|r| r.bias).collect(),
+                        multiplier: rows.iter().map(|r| r.multiplier).collect(),
+                        shift: rows.iter().map(|r| r.shift).collect(),
+                    }],
+                    head_bits: if wide { HeadBits::Sixteen } else { HeadBits::Eight },
+                };
+                let blob = write_mlp(&spec).unwrap();
+                let model = Model::from_bytes(&blob).unwrap();
+                let task = model.task(&w).unwrap();
+                let mut folded = FoldedTask::<{ 2 * 64 }, 2>::new();
+                model.fold_task(&task, &mut folded).unwrap();
+                let mut q = [0i64; 2];
+                model.q_values_folded(0, Input::Observation(&obs), &folded, &mut Scratch::<64>::new(), &mut q).unwrap();
+                for act in 0..a {
+                    let e = folded.exponent(act).unwrap();
+                    if e == EXP_MIN {
+                        continue;
+                    }
+                    let (real, slack) = linear_q(&rows[act * d..(act + 1) * d], &w, &xt);
+                    let bound = folded.error_bound(act).unwrap();
+                    // The folded Q saturates at the i64 range (the module doc): past it, a
+                    // real Q that no int16 ψ could come near.
+                    if real.abs() + bound as f64 + slack >= 2f64.powi(63) {
+                        continue;
+                    }
+                    let err = (q[act] as f64 - real).abs();
+                    prop_assert!(err <= bound as f64 + slack,
+                        "action {act}: folded {} real {real:.3}: |err| {err:.3} > {bound} + {slack:.3} (E = {e})", q[act]);
+                }
+            }
+        }
     }
 }
