@@ -34,8 +34,8 @@ use crate::partition::{self, Buffers, SlotHeader, SlotId, SLOT_HEADER_LEN};
 use crate::wire::HostMsg;
 use crate::{Error, Result};
 
-/// Frames in a row that do not advance an open update (any other request, an unreadable frame)
-/// after which it expires: the device forgets it, and the next `Chunk` or `Commit` is answered
+/// Frames in a row that do not advance an open update (any other request, an unreadable frame,
+/// a `Chunk` with no bytes) after which it expires: the device forgets it, and the next `Chunk` or `Commit` is answered
 /// [`Error::UpdateTimeout`]. The device has no clock it could wait on (it sleeps until a byte
 /// arrives), so the timeout counts frames, not time; a reset forgets the update too.
 pub const IDLE_LIMIT: u16 = 64;
@@ -263,6 +263,8 @@ impl Updater {
     }
 
     /// Takes one chunk: checks its place, then writes every full [`MAX_WRITE`] block it completes.
+    /// Only a chunk that advances the offset resets the idle count; an empty one is an idle
+    /// frame ([`IDLE_LIMIT`]).
     fn chunk<F: MappedFlash>(&mut self, slots: &mut Slots<F>, offset: u32, bytes: &[u8]) -> Result<Done> {
         if offset != self.received {
             return Err(Error::UpdateOutOfOrder);
@@ -270,6 +272,13 @@ impl Updater {
         let room = self.header.len.wrapping_sub(self.received);
         if bytes.len() > room as usize {
             return Err(Error::UpdateOverflow);
+        }
+        if bytes.is_empty() {
+            // A chunk with no bytes does not advance the update: it counts as an idle frame,
+            // and if it is the one that expires the update, it is answered `UpdateTimeout`.
+            self.idle_frame();
+            self.open()?;
+            return Ok(Done::Ack(self.received));
         }
         let flash = slots.get_mut(self.target);
         for &b in bytes {
@@ -321,4 +330,114 @@ impl Updater {
 /// The CRC-32 a `BeginUpdate` announces for `blob`: the one the slot header stores.
 pub fn blob_crc(blob: &[u8]) -> u32 {
     CRC32.checksum(blob)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::indexing_slicing)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use embedded_storage::nor_flash::{ErrorType, NorFlashError, NorFlashErrorKind, ReadNorFlash};
+    use std::{vec, vec::Vec};
+
+    /// A RAM slot that behaves as NOR flash only as far as the updater needs: erase to `FF`,
+    /// write in place. (`tests/common/nor.rs` is the full simulation.)
+    struct Ram(Vec<u8>);
+
+    #[derive(Debug)]
+    struct OutOfRange;
+    impl NorFlashError for OutOfRange {
+        fn kind(&self) -> NorFlashErrorKind {
+            NorFlashErrorKind::OutOfBounds
+        }
+    }
+    impl ErrorType for Ram {
+        type Error = OutOfRange;
+    }
+    impl ReadNorFlash for Ram {
+        const READ_SIZE: usize = 1;
+        fn read(&mut self, offset: u32, bytes: &mut [u8]) -> core::result::Result<(), OutOfRange> {
+            let at = offset as usize;
+            bytes.copy_from_slice(self.0.get(at..at + bytes.len()).ok_or(OutOfRange)?);
+            Ok(())
+        }
+        fn capacity(&self) -> usize {
+            self.0.len()
+        }
+    }
+    impl NorFlash for Ram {
+        const WRITE_SIZE: usize = 4;
+        const ERASE_SIZE: usize = 1024;
+        fn erase(&mut self, from: u32, to: u32) -> core::result::Result<(), OutOfRange> {
+            self.0.get_mut(from as usize..to as usize).ok_or(OutOfRange)?.fill(0xFF);
+            Ok(())
+        }
+        fn write(&mut self, offset: u32, bytes: &[u8]) -> core::result::Result<(), OutOfRange> {
+            let at = offset as usize;
+            self.0.get_mut(at..at + bytes.len()).ok_or(OutOfRange)?.copy_from_slice(bytes);
+            Ok(())
+        }
+    }
+    impl MappedFlash for Ram {
+        fn mapped(&self) -> &[u8] {
+            &self.0
+        }
+    }
+
+    const BUFFERS: Buffers = Buffers { scratch_width: 64, fold_values: 64, fold_rows: 4, frame: 256 };
+
+    fn chunk(offset: u32, bytes: &[u8]) -> HostMsg {
+        HostMsg::Chunk { offset, bytes: heapless::Vec::from_slice(bytes).unwrap() }
+    }
+
+    /// An open update with its first 32 bytes in.
+    fn opened() -> (Updater, Slots<Ram>) {
+        let mut slots = Slots { a: Ram(vec![0xFF; 4096]), b: Ram(vec![0xFF; 4096]) };
+        let mut up = Updater::new();
+        let begin = HostMsg::BeginUpdate { len: 100, crc: 0, seq: 0 };
+        assert_eq!(up.step(&mut slots, &BUFFERS, &begin), Some(Ok(Done::Ack(0))));
+        assert_eq!(up.step(&mut slots, &BUFFERS, &chunk(0, &[7; 32])), Some(Ok(Done::Ack(32))));
+        (up, slots)
+    }
+
+    /// The review's case: 63 pings and an empty chunk, ten times over (640 frames, none of
+    /// them advancing). The update expires at the first empty chunk, the 64th idle frame in a
+    /// row, which is told `UpdateTimeout`; it used to stay open after all 640.
+    #[test]
+    fn empty_chunks_do_not_keep_an_update_open() {
+        let (mut up, mut slots) = opened();
+        let mut answers = Vec::new();
+        for _ in 0..10 {
+            for _ in 0..IDLE_LIMIT - 1 {
+                assert_eq!(up.step(&mut slots, &BUFFERS, &HostMsg::Ping), None);
+            }
+            answers.push(up.step(&mut slots, &BUFFERS, &chunk(32, &[])).unwrap());
+        }
+        assert!(!up.is_open());
+        assert_eq!(answers[0], Err(Error::UpdateTimeout));
+        assert!(answers[1..].iter().all(|a| *a == Err(Error::UpdateNotStarted)), "{answers:?}");
+        assert_eq!(up.step(&mut slots, &BUFFERS, &chunk(32, &[7; 32])), Some(Err(Error::UpdateNotStarted)));
+    }
+
+    /// An empty chunk before the limit is acknowledged at the same offset and counted: with
+    /// `IDLE_LIMIT − 2` pings and one empty chunk the update is still open, one more ping
+    /// expires it; a chunk with bytes resets the count.
+    #[test]
+    fn an_empty_chunk_counts_as_one_idle_frame() {
+        let (mut up, mut slots) = opened();
+        for _ in 0..IDLE_LIMIT - 2 {
+            up.step(&mut slots, &BUFFERS, &HostMsg::Ping);
+        }
+        assert_eq!(up.step(&mut slots, &BUFFERS, &chunk(32, &[])), Some(Ok(Done::Ack(32))));
+        assert!(up.is_open());
+        assert_eq!(up.step(&mut slots, &BUFFERS, &chunk(32, &[7; 8])), Some(Ok(Done::Ack(40))));
+        for _ in 0..IDLE_LIMIT - 2 {
+            up.step(&mut slots, &BUFFERS, &HostMsg::Ping);
+        }
+        assert_eq!(up.step(&mut slots, &BUFFERS, &chunk(40, &[])), Some(Ok(Done::Ack(40))));
+        assert!(up.is_open());
+        up.step(&mut slots, &BUFFERS, &HostMsg::Ping);
+        assert!(!up.is_open());
+        assert_eq!(up.step(&mut slots, &BUFFERS, &chunk(40, &[7; 8])), Some(Err(Error::UpdateTimeout)));
+    }
 }
