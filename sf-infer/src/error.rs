@@ -198,10 +198,17 @@ pub enum Error {
     /// feature `universal` is off, as in the firmware's default builds, to keep their flash
     /// within budget. Build the firmware with its feature `universal` to serve it.
     UniversalUnsupported,
+
+    // ---- The model partition, continued (added after the codes 1–46) ----
+    /// A tabular model has more states than the serial link can ask for: `Observe` carries
+    /// the state as a `u16`, so a slot takes at most [`crate::partition::MAX_WIRE_STATES`]
+    /// (65 536) states. Refused by slot validation ([`crate::partition::check_fits`]); the
+    /// blob itself stays valid for host use, which addresses states as `u32`.
+    TooManyStatesForTheWire,
 }
 
 /// The stable wire code of every variant, in [`Error::code`] order (index = code − 1).
-const CODE_NAMES: [&str; 46] = [
+const CODE_NAMES: [&str; 47] = [
     "Truncated",
     "TrailingBytes",
     "BadMagic",
@@ -248,6 +255,7 @@ const CODE_NAMES: [&str; 46] = [
     "FlashError",
     "UpdateUnsupported",
     "UniversalUnsupported",
+    "TooManyStatesForTheWire",
 ];
 
 impl Error {
@@ -301,6 +309,7 @@ impl Error {
             Error::FlashError => 44,
             Error::UpdateUnsupported => 45,
             Error::UniversalUnsupported => 46,
+            Error::TooManyStatesForTheWire => 47,
         }
     }
 
@@ -370,9 +379,28 @@ impl fmt::Display for Error {
             Error::UniversalUnsupported => {
                 f.write_str("this build has no universal model kind (feature `universal` is off)")
             }
+            Error::TooManyStatesForTheWire => write!(
+                f,
+                "a tabular model served over the link takes at most {} states (the u16 state of `Observe`)",
+                crate::partition::MAX_WIRE_STATES
+            ),
         }
     }
 }
 
 #[cfg(feature = "std")]
 impl std::error::Error for Error {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The variant added after `UniversalUnsupported` takes the next code, 47, and its name.
+    #[test]
+    fn too_many_states_for_the_wire_is_code_47() {
+        assert_eq!(Error::TooManyStatesForTheWire.code(), 47);
+        assert_eq!(Error::code_name(47), "TooManyStatesForTheWire");
+        assert_eq!(Error::code_name(48), "unknown");
+        assert_eq!(CODE_NAMES.len(), 47);
+    }
+}

@@ -139,9 +139,15 @@ pub const fn request_frame_len(inputs: usize, features: usize) -> usize {
     body + body / 254 + 1 + 1
 }
 
-/// Checks that `model` fits `buffers`, naming the first capacity it exceeds:
-/// [`Error::ScratchTooSmall`], [`Error::FoldBufferTooSmall`] (values or rows), or
-/// [`Error::FrameOverflow`] when its requests would not fit the frame buffer.
+/// The most states a tabular model in a slot may have: `Observe` carries the state as a `u16`
+/// (`docs/PROTOCOL.md`), so states `0..=65535` are all a host can ask for.
+pub const MAX_WIRE_STATES: usize = 1 << 16;
+
+/// Checks that `model` fits `buffers` and the link, naming the first limit it exceeds:
+/// [`Error::ScratchTooSmall`], [`Error::FoldBufferTooSmall`] (values or rows),
+/// [`Error::FrameOverflow`] when its requests would not fit the frame buffer, or
+/// [`Error::TooManyStatesForTheWire`] for a tabular model of more than [`MAX_WIRE_STATES`]
+/// states, some of which no request could name.
 pub fn check_fits(model: &Model<'_>, buffers: &Buffers) -> Result<()> {
     if model.scratch_width() > buffers.scratch_width {
         return Err(Error::ScratchTooSmall);
@@ -154,6 +160,11 @@ pub fn check_fits(model: &Model<'_>, buffers: &Buffers) -> Result<()> {
     let inputs = model.observation_len().unwrap_or(1);
     if request_frame_len(inputs, model.features()) > buffers.frame.min(MAX_FRAME) {
         return Err(Error::FrameOverflow);
+    }
+    if let Model::Tabular(t) = model {
+        if t.states() > MAX_WIRE_STATES {
+            return Err(Error::TooManyStatesForTheWire);
+        }
     }
     Ok(())
 }
@@ -248,4 +259,50 @@ pub fn serving(a: &[u8], b: &[u8], buffers: &Buffers) -> Option<(SlotId, u32)> {
     let sb = validate(b, buffers).ok().map(|v| v.header.seq);
     let id = choose(sa, sb)?;
     Some((id, if id == SlotId::A { sa? } else { sb? }))
+}
+
+#[cfg(all(test, feature = "std"))]
+#[allow(clippy::unwrap_used, clippy::indexing_slicing)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::writer::{write_tabular, TabularSpec};
+    use crate::Input;
+
+    const BUFFERS: Buffers = Buffers { scratch_width: 0, fold_values: 0, fold_rows: 0, frame: MAX_FRAME };
+
+    /// A slot holding a one-policy, one-action, one-feature table of `states` states.
+    fn slot(states: usize) -> std::vec::Vec<u8> {
+        let psi = (0..states).map(|s| (s % 32768) as i16).collect();
+        let blob = write_tabular(&TabularSpec {
+            policies: 1,
+            states,
+            actions: 1,
+            features: 1,
+            psi_frac_bits: 8,
+            w_frac_bits: 8,
+            psi,
+        })
+        .unwrap();
+        let mut slot = SlotHeader::for_blob(&blob, 1).emit().to_vec();
+        slot.extend_from_slice(&blob);
+        slot
+    }
+
+    /// 65 536 states are all addressable (the last as `u16` 65 535) and validate; 65 537 do
+    /// not (state 65 536 could never be asked for), though the blob parses and serves it on
+    /// the host.
+    #[test]
+    fn a_slot_takes_at_most_65536_states() {
+        let ok = slot(MAX_WIRE_STATES);
+        let v = validate(&ok, &BUFFERS).unwrap();
+        assert_eq!(v.model.features(), 1);
+        let too_many = slot(MAX_WIRE_STATES + 1);
+        assert!(matches!(validate(&too_many, &BUFFERS), Err(Error::TooManyStatesForTheWire)));
+        let model = Model::from_bytes(&too_many[SLOT_HEADER_LEN..]).unwrap();
+        let task = model.task(&[256]).unwrap();
+        let d = model.gpi(Input::State(65_536), &task, &mut crate::Scratch::<0>::new()).unwrap();
+        assert_eq!(d.q, i64::from(65_536 % 32_768) * 256);
+        assert!(matches!(check_fits(&model, &BUFFERS), Err(Error::TooManyStatesForTheWire)));
+    }
 }
