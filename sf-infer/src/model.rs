@@ -148,7 +148,8 @@ impl<'a> Model<'a> {
     }
 
     /// The smallest `W` of a [`Scratch<W>`] this model accepts (0 for tabular models).
-    /// The scratch then takes `2·W` bytes of RAM.
+    /// The scratch then takes about `4·W` bytes of RAM (exactly
+    /// [`crate::scratch::scratch_bytes`]`(W)`: two int8 buffers and one int16 buffer of `W`).
     pub fn scratch_width(&self) -> usize {
         match self {
             Model::Tabular(_) => 0,
@@ -285,7 +286,7 @@ impl<'a> Model<'a> {
     /// GPI: `action = argmax_a max_j ψ_j(input, a)ᵀ w`, with the policy j that attains it.
     ///
     /// Ties go to the lowest action index, then the lowest policy index. Cost:
-    /// [`Model::macs_per_decision`] MACs, `2·W` bytes of scratch and no recursion.
+    /// [`Model::macs_per_decision`] MACs, a scratch of about `4·W` bytes and no recursion.
     pub fn gpi<const W: usize>(
         &self,
         input: Input<'_>,

@@ -13,7 +13,10 @@ use crate::model::Model;
 /// The arrays of a stack of dense rows, as stored in the blob (see `docs/BLOB_FORMAT.md`).
 #[derive(Debug, Clone, Copy)]
 pub struct DenseArrays<'a> {
-    /// int8, row-major `[out][in]`, layer after layer.
+    /// Row-major `[out][in]`, layer after layer. int8 in the trunk and in the heads of an MLP
+    /// blob (kind 1); the heads of an MLP blob with int16 heads (kind 2) are int16
+    /// little-endian, two bytes a weight, each row in kernel order (the weight of input `i`
+    /// at [`kernel_index`]`(i, cols)`; `docs/BLOB_FORMAT.md`).
     pub weights: &'a [u8],
     /// int32 LE, one per output row.
     pub bias: &'a [u8],
@@ -43,7 +46,7 @@ impl<'a> From<DenseMeta<'a>> for DenseArrays<'a> {
 }
 
 /// The raw arrays of `blob`, which must be a valid MLP blob ([`Model::from_bytes`] accepts
-/// it); [`Error::WrongInputKind`] for a tabular one.
+/// it); [`Error::WrongInputKind`] for a tabular or universal one.
 pub fn mlp_arrays(blob: &[u8]) -> Result<MlpArrays<'_>> {
     let view = BlobView::new_checked(blob)?;
     let Model::Mlp(_) = Model::from_view(&view)? else { return Err(Error::WrongInputKind) };

@@ -3,7 +3,9 @@
 //!
 //! A frame is `COBS(postcard(message) ‖ CRC-32(postcard(message)))` followed by one `0x00`
 //! delimiter. The CRC is the blob's CRC-32 (ISO-HDLC), little-endian. A frame is at most
-//! [`MAX_FRAME`] bytes including the delimiter; [`FrameReader`] discards longer ones.
+//! [`MAX_FRAME`] bytes including the delimiter: [`encode`] writes no longer one, and a
+//! [`FrameReader`]`<MAX_FRAME>` discards longer ones (it takes at most `MAX_FRAME − 1` bytes
+//! before the delimiter).
 //!
 //! ```text
 //! host → device: Ping | SetTask { w } | Observe { seq, obs } | SetMode { folded } | GetStats
@@ -105,7 +107,8 @@ pub enum DeviceMsg {
     Ready {
         /// [`PROTOCOL_VERSION`]: the first field of `Ready` in every version from 2 on.
         protocol: u16,
-        /// Model kind byte (0 tabular, 1 MLP, 2 MLP with int16 heads).
+        /// Model kind byte ([`crate::ModelKind`]): 0 tabular, 1 MLP, 2 MLP with int16 heads,
+        /// 3 universal (USFA; served only by a build with sf-infer's feature `universal`).
         kind: u8,
         /// P.
         policies: u8,
@@ -344,8 +347,9 @@ fn crc_byte(crc: &[u8], i: usize) -> u8 {
 
 /// Collects bytes into frames at each `0x00` delimiter, in a fixed buffer of `N` bytes.
 ///
-/// A frame longer than `N` is discarded up to its delimiter and reported once as
-/// [`Error::FrameOverflow`]; nothing is lost after it.
+/// `N` counts the delimiter, as [`MAX_FRAME`] does: a frame of more than `N − 1` bytes before
+/// its delimiter (more than `N` on the link) is discarded up to the delimiter and reported
+/// once as [`Error::FrameOverflow`]; nothing is lost after it.
 #[derive(Debug, Clone)]
 pub struct FrameReader<const N: usize = MAX_FRAME> {
     buf: [u8; N],
@@ -385,8 +389,9 @@ impl<const N: usize> FrameReader<N> {
                 },
             };
         }
+        // The last byte of `buf` stays unused: `N` includes the delimiter.
         match self.buf.get_mut(self.len) {
-            Some(slot) if !self.overflowed => {
+            Some(slot) if !self.overflowed && self.len + 1 < N => {
                 *slot = byte;
                 self.len += 1;
             }
@@ -399,5 +404,53 @@ impl<const N: usize> FrameReader<N> {
 impl<const N: usize> Default for FrameReader<N> {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Feeds `n` non-zero bytes and a delimiter; `true` if they came out as one frame.
+    fn takes<const N: usize>(reader: &mut FrameReader<N>, n: usize) -> bool {
+        for _ in 0..n {
+            assert_eq!(reader.push(0x55), Push::Pending);
+        }
+        match reader.push(0) {
+            Push::Frame(f) => f.len() == n && f.iter().all(|&b| b == 0x55),
+            _ => false,
+        }
+    }
+
+    /// The limit is [`MAX_FRAME`] bytes on the link, delimiter included: 255 bytes and the
+    /// delimiter make a frame; 256 and the delimiter overflow, and the reader recovers.
+    #[test]
+    fn a_frame_is_at_most_max_frame_bytes_with_its_delimiter() {
+        let mut reader = FrameReader::<MAX_FRAME>::new();
+        assert!(takes(&mut reader, MAX_FRAME - 1));
+        for _ in 0..MAX_FRAME {
+            assert_eq!(reader.push(0x55), Push::Pending);
+        }
+        assert_eq!(reader.push(0), Push::Overflow);
+        assert!(takes(&mut reader, 1));
+        // The largest request, `Observe` of 64 three-byte varints with a 5-byte seq, is
+        // encoded within MAX_FRAME and read back whole.
+        let big = HostMsg::Observe {
+            seq: u32::MAX,
+            obs: Vec::from_slice(&[i16::MIN; MAX_INPUTS]).unwrap_or_default(),
+        };
+        let mut buf = [0u8; MAX_FRAME];
+        let frame = encode(&big, &mut buf).unwrap_or(&[]);
+        assert!(frame.len() > 200 && frame.len() <= MAX_FRAME, "{} bytes", frame.len());
+        let mut got = None;
+        for &b in frame.iter() {
+            if let Push::Frame(f) = reader.push(b) {
+                got = decode::<HostMsg>(f).ok();
+            }
+        }
+        assert_eq!(got, Some(big));
+        let mut small = FrameReader::<4>::new();
+        assert!(takes(&mut small, 3));
+        assert!(!takes(&mut small, 4));
     }
 }
