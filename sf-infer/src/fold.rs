@@ -220,7 +220,8 @@ impl<const V: usize, const R: usize> FoldedTask<V, R> {
     }
 
     /// The folded row `r`: `(v, c, E)`, `v` in kernel order, checked against the model's
-    /// `rows × cols`.
+    /// `rows × cols` (for `peer_access`).
+    #[cfg(feature = "peer-access")]
     pub(crate) fn row(&self, r: usize, rows: usize, cols: usize) -> Result<(&[i16], i64, i8)> {
         self.check(rows, cols)?;
         let v = self.v.0.get(r * cols..(r + 1) * cols).ok_or(Error::FoldMismatch)?;

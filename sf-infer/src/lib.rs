@@ -77,6 +77,9 @@
 //! ## Features
 //! - `std` (off by default): enables [`quantize`] and [`writer`]. The device build never
 //!   needs it; CI builds the default features for thumbv6m, thumbv7m and thumbv7em.
+//! - `peer-access` (off by default): enables `peer_access`, read-only access to a blob's raw
+//!   arrays and a folded task's rows for a peer implementation checked against this crate (the
+//!   CMSIS-NN bench, `bench/cmsis-peer`). Inference never needs it.
 #![no_std]
 #![deny(unsafe_code)]
 
@@ -95,6 +98,7 @@ mod meta;
 pub mod mlp;
 pub mod model;
 pub mod partition;
+#[cfg(feature = "peer-access")]
 pub mod peer_access;
 pub mod scratch;
 pub mod tabular;
