@@ -67,7 +67,7 @@ step "feature sets: each crate's default features, and each feature on its own"
 # The run above builds everything with --all-features; a user of the crate gets its defaults,
 # so those are tested in full, and every other feature alone is at least compiled with its tests.
 cargo test -p sf-infer 2>&1 | tee -a "$test_log" | grep -E '^(test result|error)'
-for f in universal std; do
+for f in universal std peer-access; do
     cargo check -p sf-infer --tests --no-default-features --features "$f" --quiet
 done
 (
@@ -78,7 +78,7 @@ done
     cargo check --release --target thumbv6m-none-eabi --no-default-features --features board-microbit,update --quiet
     cargo check --release --target thumbv6m-none-eabi --no-default-features --features board-microbit,universal --quiet
 )
-echo "feature sets checked: sf-infer default (tested), universal, std; firmware-example f32-baseline, update, universal, flash-selftest"
+echo "feature sets checked: sf-infer default (tested), universal, std, peer-access; firmware-example f32-baseline, update, universal, flash-selftest"
 
 step "sf-infer on every thumb target, default features: no std anywhere in its tree"
 for t in "${THUMB_TARGETS[@]}"; do

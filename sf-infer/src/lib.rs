@@ -80,6 +80,9 @@
 //!   [`Error::UniversalUnsupported`].
 //! - `std` (off by default, implies `universal`): enables [`quantize`] and [`writer`]. The device
 //!   build never needs it; CI builds the default features for thumbv6m, thumbv7m and thumbv7em.
+//! - `peer-access` (off by default): enables `peer_access`, read-only access to a blob's raw
+//!   arrays and a folded task's rows for a peer implementation checked against this crate (the
+//!   CMSIS-NN bench, `bench/cmsis-peer`). Inference never needs it.
 //!
 //! On docs.rs every feature is documented, each gated item marked with the feature it needs.
 //!
@@ -110,6 +113,8 @@ mod meta;
 pub mod mlp;
 pub mod model;
 pub mod partition;
+#[cfg(feature = "peer-access")]
+#[cfg_attr(docsrs, doc(cfg(feature = "peer-access")))]
 pub mod peer_access;
 pub mod scratch;
 pub mod tabular;
