@@ -92,7 +92,7 @@ fn main() {
     println!("cargo:rustc-check-cfg=cfg(sf_embedded_blob)");
     // Updates over the link (`sf_update`): a partition build on a board whose slots the
     // firmware can program (src/board/flash.rs). Always on the MPS2; on the micro:bit only with
-    // the `update` feature, which its 26 KiB flash budget leaves out of the default build.
+    // the `update` feature, which its 27 KiB flash budget leaves out of the default build.
     let update = env::var_os("CARGO_FEATURE_UPDATE").is_some();
     if !embedded && (board == "mps2-an386" || (board == "microbit" && update)) {
         println!("cargo:rustc-cfg=sf_update");

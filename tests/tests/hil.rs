@@ -153,11 +153,17 @@ fn m4f_is_bit_exact_and_survives_every_fault() {
 }
 
 #[test]
-fn m0_is_bit_exact_within_26k_flash_and_8k_ram_without_the_model() {
+fn m0_is_bit_exact_and_fits_64k_flash_and_8k_ram_with_the_model() {
     let r = run(&options(Board::Microbit, firmware(Board::Microbit), Vec::new())).unwrap();
     check_clean_run(&r);
     assert_eq!(r.errors, 0);
-    assert!(r.flash_bytes <= 26 * 1024, "M0 firmware flash {} B > 26 KiB", r.flash_bytes);
+    // The M0 target is 64 KiB of flash for the firmware and the reacher's blob together.
+    let blob = std::fs::metadata(repo("models/reacher.sfb")).unwrap().len();
+    assert!(
+        r.flash_bytes + blob <= 64 * 1024,
+        "M0 firmware {} B + blob {blob} B > 64 KiB",
+        r.flash_bytes
+    );
     assert!(r.ram_bytes <= 8 * 1024, "M0 RAM {} B (static + stack peak) > 8 KiB", r.ram_bytes);
 }
 
