@@ -70,15 +70,7 @@ cargo test -p sf-infer 2>&1 | tee -a "$test_log" | grep -E '^(test result|error)
 for f in universal std peer-access; do
     cargo check -p sf-infer --tests --no-default-features --features "$f" --quiet
 done
-(
-    cd firmware-example
-    for f in f32-baseline update universal flash-selftest; do
-        cargo check --release --features "$f" --quiet
-    done
-    cargo check --release --target thumbv6m-none-eabi --no-default-features --features board-microbit,update --quiet
-    cargo check --release --target thumbv6m-none-eabi --no-default-features --features board-microbit,universal --quiet
-)
-echo "feature sets checked: sf-infer default (tested), universal, std, peer-access; firmware-example f32-baseline, update, universal, flash-selftest"
+echo "feature sets checked: sf-infer default (tested), universal, std, peer-access (firmware-example's below)"
 
 step "sf-infer on every thumb target, default features: no std anywhere in its tree"
 for t in "${THUMB_TARGETS[@]}"; do
@@ -91,12 +83,21 @@ if cargo tree -p sf-infer --target thumbv6m-none-eabi -e no-dev,features --prefi
     exit 1
 fi
 
-step "firmware-example: clippy and build for each board (the HIL tests above ran them in QEMU)"
+step "firmware-example: clippy for each board, and each feature alone on its board (the HIL tests ran the builds)"
+# One clippy per set: the dependencies' check builds are shared, so each set costs only the
+# firmware crate itself.
 (
     cd firmware-example
-    cargo clippy --release -- -D warnings
-    cargo clippy --release --target thumbv7m-none-eabi --no-default-features --features board-lm3s6965evb -- -D warnings
-    cargo clippy --release --target thumbv6m-none-eabi --no-default-features --features board-microbit -- -D warnings
+    cargo clippy --release --quiet -- -D warnings
+    cargo clippy --release --quiet --target thumbv7m-none-eabi --no-default-features --features board-lm3s6965evb -- -D warnings
+    cargo clippy --release --quiet --target thumbv6m-none-eabi --no-default-features --features board-microbit -- -D warnings
+    for f in f32-baseline update universal flash-selftest; do
+        cargo clippy --release --quiet --features "$f" -- -D warnings
+    done
+    for f in update universal flash-selftest; do
+        cargo clippy --release --quiet --target thumbv6m-none-eabi --no-default-features --features "board-microbit,$f" -- -D warnings
+    done
+    echo "firmware-example clippy-clean: 3 boards; f32-baseline, update, universal, flash-selftest alone (M4F) and update, universal, flash-selftest (M0)"
 )
 
 step "kernels: the shipped firmware runs the assembly kernels (disassembly check)"
