@@ -11,6 +11,7 @@ pub mod demo;
 pub mod env;
 pub mod hil;
 pub mod inspect;
+pub mod outfile;
 pub mod plot;
 pub mod quant;
 pub mod reacher;

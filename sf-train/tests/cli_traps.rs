@@ -265,3 +265,52 @@ fn a_closed_pipe_ends_the_output_quietly() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{err}");
 }
+
+/// The names of the files in `dir`, sorted.
+fn names(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn export_checks_every_output_path_before_computing_and_leaves_no_tmp() {
+    let dir = tmp("export-paths");
+    std::fs::create_dir_all(dir.join("d")).unwrap();
+    std::fs::write(dir.join("keep.sfb"), b"keep").unwrap();
+    let ckpt = repo("models/reacher-ckpt");
+    for (extra, want) in [
+        (vec!["--out", "x.sfb", "--golden", "d"], "--golden d: is a directory"),
+        (vec!["--out", "d"], "--out d: is a directory"),
+        (vec!["--out", "keep.sfb/x.sfb"], "--out keep.sfb/x.sfb: keep.sfb is a file, not a directory"),
+        (vec!["--out", "g.json", "--golden", "g.json"], "--golden g.json: the same file as --out"),
+    ] {
+        let mut a = vec!["reacher", "export", "--run", &ckpt];
+        a.extend(extra.iter().copied());
+        let started = std::time::Instant::now();
+        let o = run_in(&dir, &a);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{extra:?}: {e}");
+        assert!(e.contains(want), "{extra:?}: {e}");
+        assert_eq!(e.lines().count(), 1, "{extra:?}: one line, {e}");
+        assert!(started.elapsed().as_secs() < 20, "{extra:?}: refused before the export is computed");
+        assert_eq!(names(&dir), ["d", "keep.sfb"], "{extra:?}: nothing written");
+        assert!(names(&dir.join("d")).is_empty());
+        assert_eq!(std::fs::read(dir.join("keep.sfb")).unwrap(), b"keep", "{extra:?}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn render_into_a_directory_names_out_not_the_drawing_backend() {
+    let dir = tmp("render-dir");
+    std::fs::create_dir_all(dir.join("arm.png")).unwrap();
+    let o = run_in(&dir, &["reacher", "render", "--out", "arm.png"]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(e.contains("--out arm.png: is a directory") && !e.contains("Drawing backend"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

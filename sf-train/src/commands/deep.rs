@@ -236,6 +236,7 @@ pub fn results(
     out: &Path,
 ) -> anyhow::Result<ExitCode> {
     use sf_train::deep::results::{collect, load_policy, transfer_run, Baselines};
+    sf_train::outfile::check_dir(out, "--out")?;
     if runs.join(sf_train::sweep::spec::MANIFEST).exists() {
         anyhow::ensure!(
             seeds.is_none(),
@@ -291,6 +292,9 @@ pub fn speed(
     json: bool,
 ) -> anyhow::Result<ExitCode> {
     single_thread();
+    if let Some(path) = record {
+        sf_train::outfile::check(path, "--record")?;
+    }
     let mut cfg = load_config(config, None)?;
     cfg.backend = match backend {
         SpeedBackend::Fast => Backend::Fast,
@@ -313,8 +317,7 @@ pub fn speed(
         // After 200 updates: Adam's moments are warm and θ⁻ (synced every 1000) differs from θ,
         // so the check sees both networks and the optimizer state at work.
         let rec = t.update_record(task)?;
-        std::fs::write(path, serde_json::to_vec(&rec)?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        sf_train::outfile::write(path, "--record", &serde_json::to_vec(&rec)?)?;
     }
     let started = std::time::Instant::now();
     let cpu_start = thread_cpu_seconds();

@@ -1,9 +1,8 @@
 //! `sf-train export` and `sf-train inspect`.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Context;
 use sf_infer::mlp::HeadBits;
 use sf_train::quant::ptq::PtqOptions;
 use sf_train::quant::{export_checkpoint, export_report, golden_vectors, ExportOptions};
@@ -61,21 +60,13 @@ fn parse_head_bits(s: &str) -> Result<u8, String> {
     }
 }
 
-/// Writes `bytes` to `path` through a temporary file and a rename, so a reader never sees a
-/// half-written blob.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))
-}
-
 pub fn export(a: &ExportCli) -> anyhow::Result<ExitCode> {
-    // clap has checked every number; the checkpoint is read and every result computed before
-    // any file is written, so a failure leaves nothing behind.
+    // clap has checked every number; the output paths are checked, and the checkpoint is read
+    // and every result computed, before any file is written, so a failure leaves nothing behind.
     let out = &a.out;
+    let mut outputs = vec![("--out", out.as_path())];
+    outputs.extend(a.golden.as_deref().map(|g| ("--golden", g)));
+    sf_train::outfile::check_all(&outputs)?;
     let checkpoint = super::resolve_input(&a.run, "--run")?;
     let opts = ExportOptions {
         calib: a.calib,
@@ -93,7 +84,7 @@ pub fn export(a: &ExportCli) -> anyhow::Result<ExitCode> {
     };
     let report =
         if a.report || a.json { Some(export_report(&e, a.held_out, a.episodes, a.seed)?) } else { None };
-    write_atomic(out, &e.quantized.blob)?;
+    sf_train::outfile::write(out, "--out", &e.quantized.blob)?;
     let s = &e.quantized.scheme;
     if !a.json {
         let what = if e.policy.shape.is_universal() {
@@ -112,7 +103,7 @@ pub fn export(a: &ExportCli) -> anyhow::Result<ExitCode> {
         );
     }
     if let Some((path, g)) = &golden {
-        write_atomic(path, serde_json::to_string_pretty(g)?.as_bytes())?;
+        sf_train::outfile::write(path, "--golden", serde_json::to_string_pretty(g)?.as_bytes())?;
         if !a.json {
             println!("wrote {} ({} decisions)", path.display(), g.decisions.len());
         }

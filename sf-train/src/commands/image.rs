@@ -36,6 +36,7 @@ pub struct ImageCli {
 
 pub fn image(a: &ImageCli) -> anyhow::Result<ExitCode> {
     // Everything is read and checked before the one file is written.
+    sf_train::outfile::check(&a.out, "--out")?;
     let model_path = super::resolve_input(&a.model, "--model")?;
     let blob = std::fs::read(&model_path).with_context(|| format!("--model {}", model_path.display()))?;
     let slot = image::slot_segment(a.board, &blob, a.slot, a.seq)

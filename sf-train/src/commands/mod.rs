@@ -134,13 +134,14 @@ pub fn demo(
     println!("[2/4] export the models");
     let mdp = sf_train::tabular::mdp::Mdp::from_json_str(sf_train::demo::SEED_MDP_JSON)?;
     let (tab, _) = sf_train::tabular::export::export_tabular(&mdp)?;
-    export::write_atomic(&out.join("seed-example.sfb"), &tab)?;
+    sf_train::outfile::write(&out.join("seed-example.sfb"), "--out", &tab)?;
     let e = export_checkpoint(&root.join("models/reacher-ckpt"), &ExportOptions::default())?;
     let blob_path = out.join("reacher.sfb");
-    export::write_atomic(&blob_path, &e.quantized.blob)?;
+    sf_train::outfile::write(&blob_path, "--out", &e.quantized.blob)?;
     let golden = golden_vectors(&e, 32, 0)?;
-    export::write_atomic(
+    sf_train::outfile::write(
         &out.join("reacher.golden.json"),
+        "--out",
         serde_json::to_string_pretty(&golden)?.as_bytes(),
     )?;
     let same_as_shipped = std::fs::read(root.join("models/reacher.sfb")).ok().as_ref()

@@ -264,9 +264,11 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
                 "--out {}: the picture is a PNG; give a file name ending in .png",
                 out.display()
             );
+            sf_train::outfile::check(&out, "--out")?;
             let r = record(&cfg, seed, steps, policy, target).map_err(anyhow::Error::msg)?;
             if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("--out {}: creating {}", out.display(), dir.display()))?;
             }
             let title = match policy {
                 ScriptedPolicy::Reach => format!(
@@ -276,7 +278,7 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
                 other => format!("reacher: {other:?} policy, seed {seed}"),
             };
             let commanded = (policy == ScriptedPolicy::Reach).then_some(target);
-            render_png(&r, &out, &title, commanded)?;
+            render_png(&r, &out, &title, commanded).with_context(|| format!("--out {}", out.display()))?;
             println!("wrote {}", out.display());
         }
     }

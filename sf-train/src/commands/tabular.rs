@@ -150,12 +150,10 @@ pub fn run(cmd: Tabular) -> anyhow::Result<ExitCode> {
             Ok(exit_for(report.test_tasks.iter().all(|t| t.bound_holds)))
         }
         Tabular::Export { mdp, out, json } => {
+            sf_train::outfile::check(&out, "--out")?;
             let mdp = mdp.load()?;
             let (blob, report) = sf_train::tabular::export::export_tabular(&mdp)?;
-            if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-            }
-            std::fs::write(&out, &blob).with_context(|| format!("writing {}", out.display()))?;
+            sf_train::outfile::write(&out, "--out", &blob)?;
             if json {
                 println!("{}", serde_json::to_string(&report)?);
             } else {
@@ -191,6 +189,7 @@ fn fourroom(
     out: &std::path::Path,
 ) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(tasks > 0 && steps > 0 && seeds > 0, "--tasks, --steps and --seeds must be at least 1");
+    sf_train::outfile::check_dir(out, "--out")?;
     let cfg = FourRoomConfig { tasks, steps_per_task: steps, seed, ..FourRoomConfig::default() };
     let mut bar = Progress::new(seeds, 1, "seed", false);
     let summary = compare_seeds(&cfg, seeds, |k| {
@@ -198,7 +197,7 @@ fn fourroom(
     });
     bar.update(seeds, || "done".into());
     bar.finish();
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating --out {}", out.display()))?;
     let png = out.join("fourroom-sfql-vs-ql.png");
     let mean_curve =
         |pick: fn(&sf_train::tabular::fourroom::FourRoomReport) -> &Vec<f64>| -> Vec<(f64, f64)> {

@@ -270,25 +270,10 @@ pub fn to_uf2(segments: &[Segment], family: u32) -> Vec<u8> {
     out
 }
 
-/// Writes `bytes` to `path`, which the user named, through a fresh temporary file beside it
-/// (created new, so no other file is ever overwritten) renamed over `path` at the end.
+/// Writes `bytes` to `path`, which the user named as `--out` ([`crate::outfile::write`]: a
+/// fresh temporary file beside it renamed over it, removed on any failure).
 pub fn write_named(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    use std::io::Write;
-    let name = path.file_name().with_context(|| format!("--out {}: not a file name", path.display()))?;
-    let mut tmp_name = name.to_os_string();
-    tmp_name.push(format!(".partial-{}", std::process::id()));
-    let tmp = path.with_file_name(tmp_name);
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&tmp)
-        .with_context(|| format!("--out {}: creating {}", path.display(), tmp.display()))?;
-    let done = f.write_all(bytes).and_then(|()| f.sync_all()).and_then(|()| std::fs::rename(&tmp, path));
-    if let Err(e) = done {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e).with_context(|| format!("--out {}", path.display()));
-    }
-    Ok(())
+    crate::outfile::write(path, "--out", bytes)
 }
 
 #[cfg(test)]
