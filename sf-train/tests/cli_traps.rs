@@ -305,6 +305,26 @@ fn export_checks_every_output_path_before_computing_and_leaves_no_tmp() {
 }
 
 #[test]
+fn a_w_format_that_cannot_hold_the_tasks_is_refused_every_time_before_writing() {
+    let dir = tmp("w-frac");
+    std::fs::write(dir.join("keep.sfb"), b"keep").unwrap();
+    let ckpt = repo("models/reacher-ckpt");
+    for extra in [&[][..], &["--report"][..], &["--golden", "g.json"][..]] {
+        let mut a = vec!["reacher", "export", "--run", &ckpt, "--out", "keep.sfb", "--w-frac-bits", "15"];
+        a.extend(extra.iter().copied());
+        let o = run_in(&dir, &a);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{extra:?}: {e}");
+        // The flag, and the task value that does not fit: w = 1 of the first test task (target 4).
+        assert!(e.starts_with("error: --w-frac-bits 15: the blob cannot hold the reacher's tasks"), "{e}");
+        assert!(e.contains("w[4] = 1: outside ±1.000") && e.contains("at most 14"), "{e}");
+        assert_eq!(std::fs::read(dir.join("keep.sfb")).unwrap(), b"keep", "{extra:?}");
+        assert_eq!(names(&dir), ["keep.sfb"], "{extra:?}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn render_into_a_directory_names_out_not_the_drawing_backend() {
     let dir = tmp("render-dir");
     std::fs::create_dir_all(dir.join("arm.png")).unwrap();

@@ -61,12 +61,19 @@ fn parse_head_bits(s: &str) -> Result<u8, String> {
 }
 
 pub fn export(a: &ExportCli) -> anyhow::Result<ExitCode> {
-    // clap has checked every number; the output paths are checked, and the checkpoint is read
-    // and every result computed, before any file is written, so a failure leaves nothing behind.
+    // clap has checked every number; the output paths and the w format are checked, and the
+    // checkpoint is read and every result computed, before any file is written, so a failure
+    // leaves nothing behind.
     let out = &a.out;
     let mut outputs = vec![("--out", out.as_path())];
     outputs.extend(a.golden.as_deref().map(|g| ("--golden", g)));
     sf_train::outfile::check_all(&outputs)?;
+    sf_train::quant::check_w_frac_bits(a.w_frac_bits).map_err(|e| {
+        anyhow::anyhow!(
+            "--w-frac-bits {}: the blob cannot hold the reacher's tasks ({e}); give at most 14",
+            a.w_frac_bits
+        )
+    })?;
     let checkpoint = super::resolve_input(&a.run, "--run")?;
     let opts = ExportOptions {
         calib: a.calib,

@@ -143,6 +143,17 @@ pub fn export_checkpoint(checkpoint: &Path, opts: &ExportOptions) -> anyhow::Res
     Ok(Exported { policy, meta, quantized, calibration: states })
 }
 
+/// Whether a blob with `frac_bits` fractional bits of w can hold the reacher's tasks (the test
+/// tasks, one-hot with weight 1, which the report, the golden vectors and `hil` send): the
+/// first task weight that does not fit, as an error, else `Ok`. Cheap: call it before export.
+pub fn check_w_frac_bits(frac_bits: u8) -> anyhow::Result<()> {
+    anyhow::ensure!(frac_bits <= 15, "{frac_bits} is not in 0..=15");
+    for (i, w) in test_tasks().iter().enumerate() {
+        w_fixed(w, frac_bits).map_err(|e| anyhow::anyhow!("test task {i}: {e}"))?;
+    }
+    Ok(())
+}
+
 /// The 8 test tasks (one-hot on targets 4..12).
 pub fn test_tasks() -> Vec<Vec<f64>> {
     TEST_TARGETS.iter().map(|&k| one_hot(k)).collect()
