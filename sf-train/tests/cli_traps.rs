@@ -324,6 +324,60 @@ fn a_w_format_that_cannot_hold_the_tasks_is_refused_every_time_before_writing() 
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A valid int8 MLP with one hidden layer `width` wide (6 inputs, 1 policy, 2 actions, 2
+/// features): 65 is wider than the micro:bit firmware's scratch.
+fn mlp_of_width(width: usize) -> Vec<u8> {
+    use sf_infer::mlp::{HeadBits, InputQuant, TrunkLayout};
+    use sf_infer::writer::{write_mlp, DenseSpec, HiddenSpec, MlpSpec};
+    let dense = |rows: usize, cols: usize| DenseSpec {
+        weights: vec![1; rows * cols],
+        bias: vec![0; rows],
+        multiplier: vec![1 << 30; rows],
+        shift: vec![-8; rows],
+    };
+    write_mlp(&MlpSpec {
+        policies: 1,
+        actions: 2,
+        features: 2,
+        layout: TrunkLayout::Shared,
+        obs_frac_bits: 8,
+        psi_frac_bits: 8,
+        w_frac_bits: 8,
+        input_quant: vec![InputQuant { multiplier: 1 << 30, shift: -1, zero_point: 0 }; 6],
+        trunks: vec![vec![HiddenSpec { dense: dense(width, 6), output_zero_point: -128 }]],
+        heads: vec![dense(4, width)],
+        head_bits: HeadBits::Eight,
+    })
+    .unwrap()
+}
+
+#[test]
+fn blob_errors_name_the_flag_they_came_from_once_before_any_build() {
+    let dir = tmp("blob-flags");
+    std::fs::write(dir.join("empty.sfb"), b"").unwrap();
+    std::fs::write(dir.join("wide.sfb"), mlp_of_width(65)).unwrap();
+    let seed_blob = repo("models/seed-example.sfb");
+    for (args, flag, want) in [
+        (vec!["hil", "--board", "microbit", "--blob", "empty.sfb"], "--blob", "empty.sfb: not a valid blob"),
+        (vec!["hil", "--board", "microbit", "--blob", "wide.sfb"], "--blob", "buffers"),
+        (vec!["hil", "--board", "microbit", "--blob", &seed_blob], "--blob", "tabular blob"),
+        (
+            vec!["image", "--board", "microbit", "--format", "bin", "--out", "x.bin", "--model", "wide.sfb"],
+            "--model",
+            "buffers",
+        ),
+    ] {
+        let o = run_in(&dir, &args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {e}");
+        assert!(e.contains(want), "{args:?}: {e}");
+        assert_eq!(e.matches("--").count(), 1, "{args:?}: only {flag}, once: {e}");
+        assert!(e.contains(flag) && !e.contains("building"), "{args:?}: {e}");
+    }
+    assert_eq!(names(&dir), ["empty.sfb", "wide.sfb"]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn render_into_a_directory_names_out_not_the_drawing_backend() {
     let dir = tmp("render-dir");

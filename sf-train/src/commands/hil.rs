@@ -63,9 +63,20 @@ pub fn hil(a: &HilCli) -> anyhow::Result<ExitCode> {
     } else {
         a.ws.iter().map(|s| super::deep::parse_w(s)).collect::<anyhow::Result<_>>()?
     };
+    // The blob and the golden vectors are read and checked before the firmware is
+    // built or QEMU started, each error naming its flag and path.
     let blob_path = super::resolve_input(&a.blob, "--blob")?;
-    let blob =
-        std::fs::read(&blob_path).with_context(|| format!("reading the blob {}", blob_path.display()))?;
+    let blob = std::fs::read(&blob_path).with_context(|| format!("--blob {}", blob_path.display()))?;
+    check_blob(&blob, a.board, a.slot).with_context(|| format!("--blob {}", blob_path.display()))?;
+    let golden: Option<Golden> = match &a.golden {
+        Some(p) => Some(
+            serde_json::from_str(
+                &std::fs::read_to_string(p).with_context(|| format!("--golden {}", p.display()))?,
+            )
+            .with_context(|| format!("--golden {}: parsing", p.display()))?,
+        ),
+        None => None,
+    };
     sf_train::setup::require(a.board, a.elf.is_none())?;
     let elf = match &a.elf {
         Some(e) => e.clone(),
@@ -81,15 +92,6 @@ pub fn hil(a: &HilCli) -> anyhow::Result<ExitCode> {
             }
             firmware_for_blob(a.board, &blob)?
         }
-    };
-    let golden: Option<Golden> = match &a.golden {
-        Some(p) => Some(
-            serde_json::from_str(
-                &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-            )
-            .with_context(|| format!("parsing {}", p.display()))?,
-        ),
-        None => None,
     };
     let steps = a.steps;
     let report = run(&HilOptions {
@@ -113,6 +115,22 @@ pub fn hil(a: &HilCli) -> anyhow::Result<ExitCode> {
         print_report(&report);
     }
     Ok(super::exit_for(report.bit_exact && report.timeouts == 0 && report.errors == 0))
+}
+
+/// What `hil` needs of the blob, checked before anything is built: a reacher MLP that the
+/// board's firmware takes in `slot` (the checks of `sf-train image`).
+fn check_blob(blob: &[u8], board: Board, slot: sf_train::hil::image::Slot) -> anyhow::Result<()> {
+    use sf_train::reacher::config::{ACTIONS, FEATURES};
+    sf_train::hil::image::slot_segment(board, blob, slot, 1)?;
+    let model = sf_infer::Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("not a valid blob ({e})"))?;
+    anyhow::ensure!(model.obs_frac_bits().is_some(), "a tabular blob; hil runs the reacher's MLP blobs");
+    anyhow::ensure!(
+        model.features() == FEATURES && model.actions() == ACTIONS,
+        "not a reacher model ({} features and {} actions, the reacher has {FEATURES} and {ACTIONS})",
+        model.features(),
+        model.actions()
+    );
+    Ok(())
 }
 
 pub fn print_report(r: &HilReport) {

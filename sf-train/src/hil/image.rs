@@ -131,25 +131,25 @@ pub struct Segment {
 }
 
 /// The slot image of `blob` for `board`: header and blob at the slot's address. The blob must
-/// be a model the board's firmware accepts (it validates, fits the buffers and the slot).
+/// be a model the board's firmware accepts (it validates, fits the buffers and the slot). The
+/// errors name no flag: the caller adds the flag and path it came from.
 pub fn slot_segment(board: Board, blob: &[u8], slot: Slot, seq: u32) -> anyhow::Result<Segment> {
     let p = board.partition()?;
-    let model = Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("--model: not a valid blob ({e})"))?;
+    let model = Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("not a valid blob ({e})"))?;
     anyhow::ensure!(
         blob.len() as u64 <= p.max_blob(),
-        "--model: {} B does not fit a {} slot ({} B after the {SLOT_HEADER_LEN}-byte header)",
+        "{} B does not fit a {} slot ({} B after the {SLOT_HEADER_LEN}-byte header)",
         blob.len(),
         board.name(),
         p.max_blob()
     );
     anyhow::ensure!(
         !(board == Board::Microbit && model.kind() == ModelKind::Mlp16),
-        "--model: int16 heads (kind 2) are refused by the {} firmware (int8 heads only)",
+        "int16 heads (kind 2) are refused by the {} firmware (int8 heads only)",
         board.name()
     );
-    check_fits(&model, &board.buffers()).map_err(|e| {
-        anyhow::anyhow!("--model: needs more than the {} firmware's buffers ({e})", board.name())
-    })?;
+    check_fits(&model, &board.buffers())
+        .map_err(|e| anyhow::anyhow!("needs more than the {} firmware's buffers ({e})", board.name()))?;
     let mut bytes = SlotHeader::for_blob(blob, seq).emit().to_vec();
     bytes.extend_from_slice(blob);
     Ok(Segment { addr: p.addr(slot), bytes })
