@@ -378,6 +378,67 @@ fn blob_errors_name_the_flag_they_came_from_once_before_any_build() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A minimal ELF32 for ARM whose `.ARM.attributes` say `Tag_CPU_arch` `arch` (13: ARMv7E-M,
+/// 12: ARMv6S-M) with profile M, and an FPU if `fp`.
+fn arm_elf(arch: u8, fp: u8) -> Vec<u8> {
+    let attrs = [6u8, arch, 7, b'M', 10, fp];
+    let mut sub = vec![1u8];
+    sub.extend_from_slice(&(5 + attrs.len() as u32).to_le_bytes());
+    sub.extend_from_slice(&attrs);
+    let mut sec = vec![b'A'];
+    sec.extend_from_slice(&(10 + sub.len() as u32).to_le_bytes());
+    sec.extend_from_slice(b"aeabi\0");
+    sec.extend_from_slice(&sub);
+    let mut b = vec![0u8; 52];
+    b[..6].copy_from_slice(b"\x7fELF\x01\x01");
+    b[0x12] = 40;
+    let sec_at = b.len();
+    b.extend_from_slice(&sec);
+    let shoff = b.len();
+    b.extend_from_slice(&[0u8; 40]);
+    let mut sh = [0u8; 40];
+    sh[4..8].copy_from_slice(&0x7000_0003u32.to_le_bytes());
+    sh[0x10..0x14].copy_from_slice(&(sec_at as u32).to_le_bytes());
+    sh[0x14..0x18].copy_from_slice(&(sec.len() as u32).to_le_bytes());
+    b.extend_from_slice(&sh);
+    b[0x20..0x24].copy_from_slice(&(shoff as u32).to_le_bytes());
+    b[0x2E] = 40;
+    b[0x30] = 2;
+    b
+}
+
+#[test]
+fn an_elf_for_another_core_is_refused_by_hil_and_image() {
+    let dir = tmp("elf-core");
+    std::fs::write(dir.join("m4f.elf"), arm_elf(13, 6)).unwrap();
+    std::fs::write(dir.join("m0.elf"), arm_elf(12, 0)).unwrap();
+    for (args, flag, elf_core, board_core) in [
+        (
+            vec!["hil", "--board", "microbit", "--elf", "m4f.elf"],
+            "--elf m4f.elf",
+            "ARMv7E-M with FPU",
+            "Cortex-M0",
+        ),
+        (
+            vec!["image", "--board", "mps2-an386", "--model", &repo("models/reacher.sfb")]
+                .into_iter()
+                .chain(["--format", "hex", "--out", "x.hex", "--with-firmware", "m0.elf"])
+                .collect(),
+            "--with-firmware m0.elf",
+            "ARMv6S-M",
+            "Cortex-M4F",
+        ),
+    ] {
+        let o = run_in(&dir, &args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {e}");
+        assert!(e.contains(flag) && e.contains(elf_core) && e.contains(board_core), "{args:?}: {e}");
+        assert!(!e.contains("R00=") && !e.contains("qemu"), "{args:?}: no QEMU in {e}");
+    }
+    assert_eq!(names(&dir), ["m0.elf", "m4f.elf"]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn render_into_a_directory_names_out_not_the_drawing_backend() {
     let dir = tmp("render-dir");

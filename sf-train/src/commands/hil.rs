@@ -63,11 +63,14 @@ pub fn hil(a: &HilCli) -> anyhow::Result<ExitCode> {
     } else {
         a.ws.iter().map(|s| super::deep::parse_w(s)).collect::<anyhow::Result<_>>()?
     };
-    // The blob and the golden vectors are read and checked before the firmware is
+    // The blob, the ELF and the golden vectors are read and checked before the firmware is
     // built or QEMU started, each error naming its flag and path.
     let blob_path = super::resolve_input(&a.blob, "--blob")?;
     let blob = std::fs::read(&blob_path).with_context(|| format!("--blob {}", blob_path.display()))?;
     check_blob(&blob, a.board, a.slot).with_context(|| format!("--blob {}", blob_path.display()))?;
+    if let Some(elf) = &a.elf {
+        sf_train::hil::elf::check_for_board(elf, "--elf", a.board)?;
+    }
     let golden: Option<Golden> = match &a.golden {
         Some(p) => Some(
             serde_json::from_str(

@@ -42,7 +42,10 @@ pub fn image(a: &ImageCli) -> anyhow::Result<ExitCode> {
     let slot = image::slot_segment(a.board, &blob, a.slot, a.seq)
         .with_context(|| format!("--model {}", model_path.display()))?;
     let mut segments = match &a.with_firmware {
-        Some(elf) => image::elf_segments(a.board, elf)?,
+        Some(elf) => {
+            sf_train::hil::elf::check_for_board(elf, "--with-firmware", a.board)?;
+            image::elf_segments(a.board, elf)?
+        }
         None => Vec::new(),
     };
     segments.push(slot.clone());

@@ -32,6 +32,15 @@ impl Board {
         }
     }
 
+    /// The core and its architecture, in words.
+    pub fn core(self) -> &'static str {
+        match self {
+            Board::Mps2An386 => "Cortex-M4F (ARMv7E-M with FPU)",
+            Board::Lm3s6965evb => "Cortex-M3 (ARMv7-M)",
+            Board::Microbit => "Cortex-M0 (ARMv6-M)",
+        }
+    }
+
     /// The Rust target.
     pub fn target(self) -> &'static str {
         match self {
