@@ -6,10 +6,11 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
+use sf_infer::wire::DeviceMsg;
 use sf_train::hil::image::{self, Slot};
-use sf_train::hil::link::Link;
+use sf_train::hil::link::{Incoming, Link};
 use sf_train::hil::update::{send_update, Interrupt};
-use sf_train::hil::{firmware_for_blob, Board};
+use sf_train::hil::{build_firmware, features_for_blob, firmware_for_blob, repo_root, Board};
 
 /// `sf-train update`.
 #[derive(clap::Args)]
@@ -50,6 +51,9 @@ pub fn update(a: &UpdateCli) -> anyhow::Result<ExitCode> {
     // The same checks as `sf-train image`: valid, fits the slot and the firmware's buffers.
     image::slot_segment(a.board, &blob, Slot::A, 1)
         .with_context(|| format!("--model {} for --board {}", path.display(), a.board.name()))?;
+    // Whether a model serves before the update: known for the emulated device (its boot
+    // model), and from what a real one says at boot if it says anything.
+    let mut serving = a.port.is_none().then_some(a.boot_model.is_some());
     let timeout = Duration::from_millis(a.timeout_ms);
     let (mut link, _slot_file, port) = match &a.port {
         Some(port) => (Link::open_port(port, a.baud)?, None, port.clone()),
@@ -62,8 +66,9 @@ pub fn update(a: &UpdateCli) -> anyhow::Result<ExitCode> {
                 None => None,
             };
             // The emulated board runs a build that serves the new model (feature `universal`
-            // for a universal one); a universal boot model is then served as well.
-            let elf = firmware_for_blob(a.board, &blob)?;
+            // for a universal one; a universal boot model is then served as well) and takes
+            // updates (feature `update` on the micro:bit, which its default build leaves out).
+            let elf = firmware_for_update(a.board, &blob)?;
             let file = match &boot {
                 Some(b) => Some(sf_train::hil::SlotFile::write(a.board, b, Slot::A, 1)?),
                 None => None,
@@ -74,7 +79,15 @@ pub fn update(a: &UpdateCli) -> anyhow::Result<ExitCode> {
         }
     };
     // Whatever the device sent at boot (Ready, or Error without a model) is not needed here.
-    while link.recv(Duration::from_millis(300))?.is_some() {}
+    while let Some(m) = link.recv(Duration::from_millis(300))? {
+        match m {
+            Incoming::Msg(DeviceMsg::Ready { .. }) => serving = Some(true),
+            Incoming::Msg(DeviceMsg::Error { code, .. }) if code == sf_infer::Error::NoModel.code() => {
+                serving = Some(false)
+            }
+            _ => {}
+        }
+    }
     let r = send_update(&mut link, &blob, a.seq, timeout, Interrupt::None)
         .with_context(|| format!("updating the device on {port}"))?;
     if a.json {
@@ -95,11 +108,74 @@ pub fn update(a: &UpdateCli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         (refused, _) => {
-            eprintln!(
-                "{port}: the device refused the update ({}); the old model keeps serving",
-                refused.as_deref().unwrap_or("no Commit")
-            );
+            eprintln!("{port}: {}", refusal(a.board, refused.as_deref(), serving));
             Ok(ExitCode::FAILURE)
         }
+    }
+}
+
+/// The model-less firmware for `board` that serves `blob` and takes updates: the build of
+/// [`firmware_for_blob`], with the feature `update` on the micro:bit.
+fn firmware_for_update(board: Board, blob: &[u8]) -> anyhow::Result<std::path::PathBuf> {
+    if board != Board::Microbit {
+        return firmware_for_blob(board, blob);
+    }
+    let mut features = vec!["update"];
+    features.extend(features_for_blob(blob));
+    let dir = repo_root().join("firmware-example").join("target").join(features.join("-"));
+    build_firmware(board, None, &features, Some(&dir))
+}
+
+/// What a refused update means: why (the device's error, or no Commit), what serves now, and,
+/// for a build without updates, the build that has them.
+fn refusal(board: Board, refused: Option<&str>, serving: Option<bool>) -> String {
+    let why = refused.unwrap_or("no Commit");
+    let now = match serving {
+        Some(true) => "the old model keeps serving",
+        Some(false) => "no model was serving (empty partition), and none is now",
+        None => "the device's model, if it had one, is unchanged",
+    };
+    let way_out = match (refused, board) {
+        (Some("UpdateUnsupported"), Board::Microbit) => format!(
+            ". The micro:bit's default build has no update path (it keeps to a 26 KiB flash \
+             budget); the build with feature `update` takes updates ({MICROBIT_UPDATE_FLASH} B of \
+             flash): `cd firmware-example && cargo build --release --target thumbv6m-none-eabi \
+             --no-default-features --features board-microbit,update`, flash \
+             firmware-example/target/thumbv6m-none-eabi/release/firmware-example (e.g. `probe-rs \
+             download --chip nRF51822_xxAA` on that file), then update again. Without --port, \
+             `sf-train update --board microbit` runs that build in QEMU"
+        ),
+        (Some("UpdateUnsupported"), Board::Lm3s6965evb) => ". The LM3S6965 build takes no update \
+            (QEMU maps its flash read-only): write the model with `sf-train image` and a flasher, \
+            or update an mps2-an386 or a micro:bit built with feature `update`"
+            .to_string(),
+        _ => String::new(),
+    };
+    format!("the device refused the update ({why}); {now}{way_out}")
+}
+
+/// Flash of the micro:bit build with feature `update` (no model inside), measured with
+/// `arm-none-eabi-size` (vector table, text, rodata, data), as docs/PARTITION.md gives it.
+const MICROBIT_UPDATE_FLASH: &str = "28 044";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_refusal_says_what_serves_and_which_build_takes_updates() {
+        let m = refusal(Board::Microbit, Some("UpdateUnsupported"), Some(true));
+        assert!(
+            m.starts_with("the device refused the update (UpdateUnsupported); the old model keeps serving")
+        );
+        assert!(m.contains("--features board-microbit,update") && m.contains("B of flash"), "{m}");
+        let m = refusal(Board::Microbit, Some("UpdateUnsupported"), Some(false));
+        assert!(m.contains("no model was serving") && !m.contains("keeps serving"), "{m}");
+        let m = refusal(Board::Lm3s6965evb, Some("UpdateUnsupported"), None);
+        assert!(m.contains("sf-train image") && !m.contains("keeps serving"), "{m}");
+        assert_eq!(
+            refusal(Board::Mps2An386, Some("UpdateStale"), Some(true)),
+            "the device refused the update (UpdateStale); the old model keeps serving"
+        );
     }
 }
