@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
-use sf_train::hil::{features_for_blob, firmware_for_blob, run, Board, HilOptions, HilReport};
+use sf_train::hil::{features_for_blob, firmware_for_blob, run, Board, HilOptions, HilReport, Spread};
 use sf_train::quant::golden::Golden;
 
 /// `sf-train hil`.
@@ -150,12 +150,37 @@ pub fn print_report(r: &HilReport) {
         r.golden_checked,
         r.golden_mismatches
     );
-    println!(
-        "  ticks/decision folded min {} median {} max {}; unfolded median {}; SetTask (fold) median {}",
-        r.ticks.min, r.ticks.median, r.ticks.max, r.ticks_unfolded.median, r.fold_ticks.median
-    );
+    // Unfolded decisions are timed only by the golden replay.
+    let unfolded = (r.golden_checked > 0).then_some(&r.ticks_unfolded);
+    println!("{}", ticks_line(&r.ticks, unfolded, &r.fold_ticks));
     println!(
         "  flash {} B, RAM {} B (static {} + stack peak {}), timeouts {}, errors {}",
         r.flash_bytes, r.ram_bytes, r.static_ram_bytes, r.stack_peak_bytes, r.timeouts, r.errors
     );
+}
+
+/// The line of decision costs; `unfolded` is `None` when none was timed (no `--golden`).
+fn ticks_line(folded: &Spread, unfolded: Option<&Spread>, fold: &Spread) -> String {
+    let unfolded = match unfolded {
+        Some(u) => format!("unfolded median {}", u.median),
+        None => "unfolded not measured (needs --golden)".to_string(),
+    };
+    format!(
+        "  ticks/decision folded min {} median {} max {}; {unfolded}; SetTask (fold) median {}",
+        folded.min, folded.median, folded.max, fold.median
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unmeasured_unfolded_ticks_are_said_so_not_printed_as_zero() {
+        let s = Spread { min: 10, median: 20, max: 30 };
+        let line = ticks_line(&s, None, &s);
+        assert!(line.contains("unfolded not measured (needs --golden)"), "{line}");
+        assert!(!line.contains("unfolded median 0"), "{line}");
+        assert!(ticks_line(&s, Some(&s), &s).contains("unfolded median 20"));
+    }
 }
