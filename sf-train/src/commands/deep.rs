@@ -267,7 +267,7 @@ pub fn results(
             row.seed, row.target, row.gpi, row.best_source, row.dqn, row.random, row.normalized_gpi
         );
     }
-    println!("mean normalized zero-shot GPI return: {:.3} ± {:.3} over {} seeds", r.mean, r.std, seeds.len());
+    println!("mean normalized zero-shot GPI return: {}", over_seeds(r.mean, r.std, seeds.len(), 3));
     let own: Vec<f64> = r.rows.iter().filter_map(|row| row.normalized_own_z).collect();
     let share: Vec<f64> = r.rows.iter().filter_map(|row| row.own_z_share).collect();
     if !own.is_empty() {
@@ -356,6 +356,15 @@ fn thread_cpu_seconds() -> Option<f64> {
 /// `reacher results --seeds` when not given (for a transfer experiment).
 pub const DEFAULT_SEEDS: &str = "0,1,2";
 
+/// `mean ± std over n seeds` with `digits` decimals; one seed has no spread, so none is shown.
+fn over_seeds(mean: f64, std: f64, n: usize, digits: usize) -> String {
+    if n == 1 {
+        format!("{mean:.digits$} over 1 seed (no spread)")
+    } else {
+        format!("{mean:.digits$} ± {std:.digits$} over {n} seeds")
+    }
+}
+
 /// `reacher results --runs SWEEP`: merges the sweep's finished jobs into
 /// `out/sweep-results.json` and `out/sweep-returns.png`, and prints a line per job and per
 /// variant.
@@ -382,11 +391,9 @@ pub fn sweep_results(
     }
     for v in &r.variants {
         println!(
-            "{:<width$} GPI {:>7.2} ± {:<5.2} over {} seed(s); best source {:.2}, random {:.2}",
+            "{:<width$} GPI {}; best source {:.2}, random {:.2}",
             v.variant,
-            v.gpi_mean,
-            v.gpi_std,
-            v.seeds.len(),
+            over_seeds(v.gpi_mean, v.gpi_std, v.seeds.len(), 2),
             v.best_source_mean,
             v.random_mean
         );
@@ -402,4 +409,15 @@ pub fn sweep_results(
         out.join("sweep-results.json").display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_seed_shows_no_spread() {
+        assert_eq!(over_seeds(0.8384, 0.0, 1, 3), "0.838 over 1 seed (no spread)");
+        assert_eq!(over_seeds(0.8384, 0.0331, 5, 3), "0.838 ± 0.033 over 5 seeds");
+    }
 }
