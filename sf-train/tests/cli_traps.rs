@@ -449,3 +449,27 @@ fn render_into_a_directory_names_out_not_the_drawing_backend() {
     assert!(e.contains("--out arm.png: is a directory") && !e.contains("Drawing backend"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[cfg(unix)]
+#[test]
+fn results_names_a_missing_seed_before_evaluating_any() {
+    let dir = tmp("results-missing");
+    let runs = dir.join("runs");
+    std::fs::create_dir_all(&runs).unwrap();
+    // Seed 0 complete (the shipped checkpoint stands in for every run), seed 1 absent.
+    let ckpt = Path::new(&repo("models/reacher-ckpt")).canonicalize().unwrap();
+    std::os::unix::fs::symlink(&ckpt, runs.join("sfdqn-s0")).unwrap();
+    for k in 4..12 {
+        std::os::unix::fs::symlink(&ckpt, runs.join(format!("dqn-t{k}-s0"))).unwrap();
+    }
+    let started = std::time::Instant::now();
+    let o = run_in(&dir, &["reacher", "results", "--runs", "runs", "--seeds", "0,1", "--out", "out"]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(e.contains("holds neither sfdqn-s1 nor usfa-s1"), "{e}");
+    // Seed 0's 30 episodes × 8 tasks (and its DQN baselines) take far longer than this.
+    let secs = started.elapsed().as_secs_f64();
+    assert!(secs < 3.0, "the missing run is named after {secs:.1} s: it was checked only after evaluating");
+    assert!(!dir.join("out").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -169,6 +169,16 @@ pub fn collect(
     if let Some(e) = epsilon {
         check_epsilon("the evaluation ε", e).map_err(anyhow::Error::msg)?;
     }
+    // Every run is found and finished before any is evaluated, so a missing seed is named in
+    // the first second, not after the others' evaluations.
+    for &seed in seeds {
+        load_finished(&transfer_run(runs, seed)?)?;
+        if baselines.is_none() {
+            for &k in TEST_TARGETS.iter() {
+                load_finished(&runs.join(format!("dqn-t{k}-s{seed}")))?;
+            }
+        }
+    }
     let mut rows = Vec::new();
     let mut walls = Vec::new();
     for &seed in seeds {
