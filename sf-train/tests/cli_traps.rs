@@ -450,6 +450,20 @@ fn render_into_a_directory_names_out_not_the_drawing_backend() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+#[test]
+fn a_row_that_does_not_sum_to_1_is_reported_as_the_readme_shows() {
+    let dir = tmp("row-sum");
+    let mdp = std::fs::read_to_string(repo("examples/seed.json")).unwrap().replacen(
+        "[[0, 1, 0, 0]",
+        "[[0, 0.9, 0, 0]",
+        1,
+    );
+    std::fs::write(dir.join("bad.json"), mdp).unwrap();
+    let e = stderr(&run_in(&dir, &["tabular", "gpi", "--mdp", "bad.json"]));
+    assert!(e.contains("transitions[0][0]: sums to 0.9, not 1 (±1e-9)"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[cfg(unix)]
 #[test]
 fn results_names_a_missing_seed_before_evaluating_any() {

@@ -224,7 +224,7 @@ impl Mdp {
             if (sum - 1.0).abs() > ROW_SUM_TOL {
                 return Err(invalid(
                     format!("transitions[{s}][{a}]"),
-                    format!("sums to {sum}, not 1 (±{ROW_SUM_TOL})"),
+                    format!("sums to {sum}, not 1 (±{ROW_SUM_TOL:e})"),
                 ));
             }
             next.extend(row.into_iter().filter(|&(_, p)| p > 0.0));
