@@ -4,7 +4,7 @@ use std::path::Path;
 
 use serde::Serialize;
 use serde_json::{json, Value};
-use sf_infer::blob::{BlobView, CRC32, CRC_LEN, HEADER_LEN};
+use sf_infer::blob::{BlobView, CRC32, CRC_LEN, HEADER_LEN, MAGIC};
 use sf_infer::fold::folded_task_bytes;
 use sf_infer::scratch::scratch_bytes;
 use sf_infer::{Model, Task};
@@ -52,6 +52,25 @@ pub fn inspect_bytes(label: &str, bytes: &[u8]) -> FileReport {
 }
 
 fn fill(bytes: &[u8], r: &mut FileReport) {
+    // A file that is not a blob at all (a JSON file, an ELF) gets that said, not its first
+    // bytes read as header fields.
+    if bytes.get(..4) != Some(&MAGIC[..]) {
+        let start = &bytes[..bytes.len().min(4)];
+        let shown = if let Ok(text) = std::str::from_utf8(start) {
+            format!("{text:?}")
+        } else {
+            start.iter().map(|b| format!("{b:02x}")).collect::<Vec<_>>().join(" ")
+        };
+        r.error = Some(if bytes.is_empty() {
+            "not an sf-infer blob: the file is empty".to_string()
+        } else {
+            format!(
+                "not an sf-infer blob: it begins with {shown}, a blob with \"{}\" (make one with `sf-train tabular export` or `sf-train reacher export`)",
+                String::from_utf8_lossy(&MAGIC)
+            )
+        });
+        return;
+    }
     let d = &mut r.details;
     d.insert("flash_bytes".into(), json!(bytes.len()));
     if bytes.len() >= HEADER_LEN {
@@ -282,6 +301,19 @@ mod tests {
             assert!(t.contains(want), "{want:?} not in\n{t}");
         }
         assert!(!t.contains('{'), "no JSON fragments in text mode:\n{t}");
+    }
+
+    #[test]
+    fn a_file_that_is_not_a_blob_is_refused_without_header_fields() {
+        let r = inspect_bytes("seed.json", b"{\n  \"gamma\": 0.9");
+        assert!(!r.valid && r.details.is_empty(), "{r:?}");
+        let e = r.error.as_deref().unwrap_or_default();
+        assert!(
+            e.starts_with("not an sf-infer blob: it begins with") && e.contains("a blob with \"SFB1\""),
+            "{e}"
+        );
+        let t = render(&r);
+        assert!(!t.contains("version") && !t.contains("magic"), "{t}");
     }
 
     fn sf_train_seed_blob() -> Vec<u8> {

@@ -464,6 +464,19 @@ fn a_row_that_does_not_sum_to_1_is_reported_as_the_readme_shows() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+#[test]
+fn inspect_refuses_a_file_that_is_not_a_blob_without_reading_a_header() {
+    let dir = tmp("inspect-json");
+    let o = run_in(&dir, &["inspect", &repo("examples/seed.json")]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}");
+    assert!(
+        out.contains("not an sf-infer blob") && !out.contains("version") && !out.contains("flash"),
+        "{out}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[cfg(unix)]
 #[test]
 fn results_names_a_missing_seed_before_evaluating_any() {
