@@ -477,6 +477,22 @@ fn inspect_refuses_a_file_that_is_not_a_blob_without_reading_a_header() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+#[test]
+fn rollout_text_prints_the_constants_its_help_promises() {
+    let dir = tmp("rollout-constants");
+    let help = String::from_utf8_lossy(&run_in(&dir, &["reacher", "rollout", "--help"]).stdout).into_owned();
+    assert!(help.contains("print its constants"), "{help}");
+    let text =
+        String::from_utf8_lossy(&run_in(&dir, &["reacher", "rollout", "--steps", "1"]).stdout).into_owned();
+    let json: serde_json::Value =
+        serde_json::from_slice(&run_in(&dir, &["reacher", "rollout", "--steps", "1", "--json"]).stdout)
+            .unwrap();
+    for key in json["constants"].as_object().unwrap().keys() {
+        assert!(text.lines().any(|l| l.starts_with(&format!("# {key} "))), "{key} not in\n{text}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[cfg(unix)]
 #[test]
 fn results_names_a_missing_seed_before_evaluating_any() {

@@ -183,8 +183,10 @@ fn the_tabular_sections_first_command_runs_as_written() {
 #[test]
 fn the_reacher_sections_first_command_runs_as_written() {
     let (out, dir) = run_first_command("The reacher");
-    // A header and one line per control step.
-    assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 101);
+    // The constants (`# name value` lines), then a header and one line per control step.
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(text.lines().any(|l| l.starts_with("# dt ")), "{text}");
+    assert_eq!(text.lines().filter(|l| !l.starts_with('#')).count(), 101);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

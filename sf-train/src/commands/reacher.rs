@@ -167,7 +167,7 @@ pub enum ReacherCmd {
     },
     /// Quantize an SF-DQN checkpoint to an int8 sf-infer blob (post-training quantization).
     Export(super::export::ExportCli),
-    /// Run one episode and print its constants and every step.
+    /// Run one episode and print its constants (one `# name value` line each) and every step.
     Rollout {
         /// Episode seed (initial state, and the random policy's actions).
         #[arg(long, default_value_t = 0)]
@@ -245,6 +245,7 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
             if json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
+                print!("{}", constants_text(&r.constants)?);
                 println!(
                     "{:>4} {:>7} {:>7} {:>7} {:>7} {:>6} {:>16}",
                     "t", "θ1", "θ2", "θ̇1", "θ̇2", "action", "tip"
@@ -283,6 +284,23 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The rollout's constants in text mode: one `# name value` line each, the same fields as the
+/// JSON's `constants`.
+fn constants_text(c: &sf_train::reacher::rollout::Constants) -> anyhow::Result<String> {
+    let serde_json::Value::Object(fields) = serde_json::to_value(c)? else {
+        anyhow::bail!("the constants are not a JSON object");
+    };
+    let mut s = String::new();
+    for (name, v) in fields {
+        let v = match v {
+            serde_json::Value::String(t) => t,
+            other => other.to_string().replace(',', ", "),
+        };
+        s += &format!("# {name:<14} {v}\n");
+    }
+    Ok(s)
 }
 
 /// `--steps` of a rollout or render: one episode at most, and at least one step.
