@@ -265,3 +265,254 @@ fn a_closed_pipe_ends_the_output_quietly() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{err}");
 }
+
+/// The names of the files in `dir`, sorted.
+fn names(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn export_checks_every_output_path_before_computing_and_leaves_no_tmp() {
+    let dir = tmp("export-paths");
+    std::fs::create_dir_all(dir.join("d")).unwrap();
+    std::fs::write(dir.join("keep.sfb"), b"keep").unwrap();
+    let ckpt = repo("models/reacher-ckpt");
+    for (extra, want) in [
+        (vec!["--out", "x.sfb", "--golden", "d"], "--golden d: is a directory"),
+        (vec!["--out", "d"], "--out d: is a directory"),
+        (vec!["--out", "keep.sfb/x.sfb"], "--out keep.sfb/x.sfb: keep.sfb is a file, not a directory"),
+        (vec!["--out", "g.json", "--golden", "g.json"], "--golden g.json: the same file as --out"),
+    ] {
+        let mut a = vec!["reacher", "export", "--run", &ckpt];
+        a.extend(extra.iter().copied());
+        let started = std::time::Instant::now();
+        let o = run_in(&dir, &a);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{extra:?}: {e}");
+        assert!(e.contains(want), "{extra:?}: {e}");
+        assert_eq!(e.lines().count(), 1, "{extra:?}: one line, {e}");
+        assert!(started.elapsed().as_secs() < 20, "{extra:?}: refused before the export is computed");
+        assert_eq!(names(&dir), ["d", "keep.sfb"], "{extra:?}: nothing written");
+        assert!(names(&dir.join("d")).is_empty());
+        assert_eq!(std::fs::read(dir.join("keep.sfb")).unwrap(), b"keep", "{extra:?}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_w_format_that_cannot_hold_the_tasks_is_refused_every_time_before_writing() {
+    let dir = tmp("w-frac");
+    std::fs::write(dir.join("keep.sfb"), b"keep").unwrap();
+    let ckpt = repo("models/reacher-ckpt");
+    for extra in [&[][..], &["--report"][..], &["--golden", "g.json"][..]] {
+        let mut a = vec!["reacher", "export", "--run", &ckpt, "--out", "keep.sfb", "--w-frac-bits", "15"];
+        a.extend(extra.iter().copied());
+        let o = run_in(&dir, &a);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{extra:?}: {e}");
+        // The flag, and the task value that does not fit: w = 1 of the first test task (target 4).
+        assert!(e.starts_with("error: --w-frac-bits 15: the blob cannot hold the reacher's tasks"), "{e}");
+        assert!(e.contains("w[4] = 1: outside ±1.000") && e.contains("at most 14"), "{e}");
+        assert_eq!(std::fs::read(dir.join("keep.sfb")).unwrap(), b"keep", "{extra:?}");
+        assert_eq!(names(&dir), ["keep.sfb"], "{extra:?}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A valid int8 MLP with one hidden layer `width` wide (6 inputs, 1 policy, 2 actions, 2
+/// features): 65 is wider than the micro:bit firmware's scratch.
+fn mlp_of_width(width: usize) -> Vec<u8> {
+    use sf_infer::mlp::{HeadBits, InputQuant, TrunkLayout};
+    use sf_infer::writer::{write_mlp, DenseSpec, HiddenSpec, MlpSpec};
+    let dense = |rows: usize, cols: usize| DenseSpec {
+        weights: vec![1; rows * cols],
+        bias: vec![0; rows],
+        multiplier: vec![1 << 30; rows],
+        shift: vec![-8; rows],
+    };
+    write_mlp(&MlpSpec {
+        policies: 1,
+        actions: 2,
+        features: 2,
+        layout: TrunkLayout::Shared,
+        obs_frac_bits: 8,
+        psi_frac_bits: 8,
+        w_frac_bits: 8,
+        input_quant: vec![InputQuant { multiplier: 1 << 30, shift: -1, zero_point: 0 }; 6],
+        trunks: vec![vec![HiddenSpec { dense: dense(width, 6), output_zero_point: -128 }]],
+        heads: vec![dense(4, width)],
+        head_bits: HeadBits::Eight,
+    })
+    .unwrap()
+}
+
+#[test]
+fn blob_errors_name_the_flag_they_came_from_once_before_any_build() {
+    let dir = tmp("blob-flags");
+    std::fs::write(dir.join("empty.sfb"), b"").unwrap();
+    std::fs::write(dir.join("wide.sfb"), mlp_of_width(65)).unwrap();
+    let seed_blob = repo("models/seed-example.sfb");
+    for (args, flag, want) in [
+        (vec!["hil", "--board", "microbit", "--blob", "empty.sfb"], "--blob", "empty.sfb: not a valid blob"),
+        (vec!["hil", "--board", "microbit", "--blob", "wide.sfb"], "--blob", "buffers"),
+        (vec!["hil", "--board", "microbit", "--blob", &seed_blob], "--blob", "tabular blob"),
+        (
+            vec!["image", "--board", "microbit", "--format", "bin", "--out", "x.bin", "--model", "wide.sfb"],
+            "--model",
+            "buffers",
+        ),
+    ] {
+        let o = run_in(&dir, &args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {e}");
+        assert!(e.contains(want), "{args:?}: {e}");
+        assert_eq!(e.matches("--").count(), 1, "{args:?}: only {flag}, once: {e}");
+        assert!(e.contains(flag) && !e.contains("building"), "{args:?}: {e}");
+    }
+    assert_eq!(names(&dir), ["empty.sfb", "wide.sfb"]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A minimal ELF32 for ARM whose `.ARM.attributes` say `Tag_CPU_arch` `arch` (13: ARMv7E-M,
+/// 12: ARMv6S-M) with profile M, and an FPU if `fp`.
+fn arm_elf(arch: u8, fp: u8) -> Vec<u8> {
+    let attrs = [6u8, arch, 7, b'M', 10, fp];
+    let mut sub = vec![1u8];
+    sub.extend_from_slice(&(5 + attrs.len() as u32).to_le_bytes());
+    sub.extend_from_slice(&attrs);
+    let mut sec = vec![b'A'];
+    sec.extend_from_slice(&(10 + sub.len() as u32).to_le_bytes());
+    sec.extend_from_slice(b"aeabi\0");
+    sec.extend_from_slice(&sub);
+    let mut b = vec![0u8; 52];
+    b[..6].copy_from_slice(b"\x7fELF\x01\x01");
+    b[0x12] = 40;
+    let sec_at = b.len();
+    b.extend_from_slice(&sec);
+    let shoff = b.len();
+    b.extend_from_slice(&[0u8; 40]);
+    let mut sh = [0u8; 40];
+    sh[4..8].copy_from_slice(&0x7000_0003u32.to_le_bytes());
+    sh[0x10..0x14].copy_from_slice(&(sec_at as u32).to_le_bytes());
+    sh[0x14..0x18].copy_from_slice(&(sec.len() as u32).to_le_bytes());
+    b.extend_from_slice(&sh);
+    b[0x20..0x24].copy_from_slice(&(shoff as u32).to_le_bytes());
+    b[0x2E] = 40;
+    b[0x30] = 2;
+    b
+}
+
+#[test]
+fn an_elf_for_another_core_is_refused_by_hil_and_image() {
+    let dir = tmp("elf-core");
+    std::fs::write(dir.join("m4f.elf"), arm_elf(13, 6)).unwrap();
+    std::fs::write(dir.join("m0.elf"), arm_elf(12, 0)).unwrap();
+    for (args, flag, elf_core, board_core) in [
+        (
+            vec!["hil", "--board", "microbit", "--elf", "m4f.elf"],
+            "--elf m4f.elf",
+            "ARMv7E-M with FPU",
+            "Cortex-M0",
+        ),
+        (
+            vec!["image", "--board", "mps2-an386", "--model", &repo("models/reacher.sfb")]
+                .into_iter()
+                .chain(["--format", "hex", "--out", "x.hex", "--with-firmware", "m0.elf"])
+                .collect(),
+            "--with-firmware m0.elf",
+            "ARMv6S-M",
+            "Cortex-M4F",
+        ),
+    ] {
+        let o = run_in(&dir, &args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {e}");
+        assert!(e.contains(flag) && e.contains(elf_core) && e.contains(board_core), "{args:?}: {e}");
+        assert!(!e.contains("R00=") && !e.contains("qemu"), "{args:?}: no QEMU in {e}");
+    }
+    assert_eq!(names(&dir), ["m0.elf", "m4f.elf"]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn render_into_a_directory_names_out_not_the_drawing_backend() {
+    let dir = tmp("render-dir");
+    std::fs::create_dir_all(dir.join("arm.png")).unwrap();
+    let o = run_in(&dir, &["reacher", "render", "--out", "arm.png"]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(e.contains("--out arm.png: is a directory") && !e.contains("Drawing backend"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_row_that_does_not_sum_to_1_is_reported_as_the_readme_shows() {
+    let dir = tmp("row-sum");
+    let mdp = std::fs::read_to_string(repo("examples/seed.json")).unwrap().replacen(
+        "[[0, 1, 0, 0]",
+        "[[0, 0.9, 0, 0]",
+        1,
+    );
+    std::fs::write(dir.join("bad.json"), mdp).unwrap();
+    let e = stderr(&run_in(&dir, &["tabular", "gpi", "--mdp", "bad.json"]));
+    assert!(e.contains("transitions[0][0]: sums to 0.9, not 1 (±1e-9)"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn inspect_refuses_a_file_that_is_not_a_blob_without_reading_a_header() {
+    let dir = tmp("inspect-json");
+    let o = run_in(&dir, &["inspect", &repo("examples/seed.json")]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}");
+    assert!(
+        out.contains("not an sf-infer blob") && !out.contains("version") && !out.contains("flash"),
+        "{out}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn rollout_text_prints_the_constants_its_help_promises() {
+    let dir = tmp("rollout-constants");
+    let help = String::from_utf8_lossy(&run_in(&dir, &["reacher", "rollout", "--help"]).stdout).into_owned();
+    assert!(help.contains("print its constants"), "{help}");
+    let text =
+        String::from_utf8_lossy(&run_in(&dir, &["reacher", "rollout", "--steps", "1"]).stdout).into_owned();
+    let json: serde_json::Value =
+        serde_json::from_slice(&run_in(&dir, &["reacher", "rollout", "--steps", "1", "--json"]).stdout)
+            .unwrap();
+    for key in json["constants"].as_object().unwrap().keys() {
+        assert!(text.lines().any(|l| l.starts_with(&format!("# {key} "))), "{key} not in\n{text}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[cfg(unix)]
+#[test]
+fn results_names_a_missing_seed_before_evaluating_any() {
+    let dir = tmp("results-missing");
+    let runs = dir.join("runs");
+    std::fs::create_dir_all(&runs).unwrap();
+    // Seed 0 complete (the shipped checkpoint stands in for every run), seed 1 absent.
+    let ckpt = Path::new(&repo("models/reacher-ckpt")).canonicalize().unwrap();
+    std::os::unix::fs::symlink(&ckpt, runs.join("sfdqn-s0")).unwrap();
+    for k in 4..12 {
+        std::os::unix::fs::symlink(&ckpt, runs.join(format!("dqn-t{k}-s0"))).unwrap();
+    }
+    let started = std::time::Instant::now();
+    let o = run_in(&dir, &["reacher", "results", "--runs", "runs", "--seeds", "0,1", "--out", "out"]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(e.contains("holds neither sfdqn-s1 nor usfa-s1"), "{e}");
+    // Seed 0's 30 episodes × 8 tasks (and its DQN baselines) take far longer than this.
+    let secs = started.elapsed().as_secs_f64();
+    assert!(secs < 3.0, "the missing run is named after {secs:.1} s: it was checked only after evaluating");
+    assert!(!dir.join("out").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
-use sf_train::hil::{features_for_blob, firmware_for_blob, run, Board, HilOptions, HilReport};
+use sf_train::hil::{features_for_blob, firmware_for_blob, run, Board, HilOptions, HilReport, Spread};
 use sf_train::quant::golden::Golden;
 
 /// `sf-train hil`.
@@ -63,9 +63,23 @@ pub fn hil(a: &HilCli) -> anyhow::Result<ExitCode> {
     } else {
         a.ws.iter().map(|s| super::deep::parse_w(s)).collect::<anyhow::Result<_>>()?
     };
+    // The blob, the ELF and the golden vectors are read and checked before the firmware is
+    // built or QEMU started, each error naming its flag and path.
     let blob_path = super::resolve_input(&a.blob, "--blob")?;
-    let blob =
-        std::fs::read(&blob_path).with_context(|| format!("reading the blob {}", blob_path.display()))?;
+    let blob = std::fs::read(&blob_path).with_context(|| format!("--blob {}", blob_path.display()))?;
+    check_blob(&blob, a.board, a.slot).with_context(|| format!("--blob {}", blob_path.display()))?;
+    if let Some(elf) = &a.elf {
+        sf_train::hil::elf::check_for_board(elf, "--elf", a.board)?;
+    }
+    let golden: Option<Golden> = match &a.golden {
+        Some(p) => Some(
+            serde_json::from_str(
+                &std::fs::read_to_string(p).with_context(|| format!("--golden {}", p.display()))?,
+            )
+            .with_context(|| format!("--golden {}: parsing", p.display()))?,
+        ),
+        None => None,
+    };
     sf_train::setup::require(a.board, a.elf.is_none())?;
     let elf = match &a.elf {
         Some(e) => e.clone(),
@@ -81,15 +95,6 @@ pub fn hil(a: &HilCli) -> anyhow::Result<ExitCode> {
             }
             firmware_for_blob(a.board, &blob)?
         }
-    };
-    let golden: Option<Golden> = match &a.golden {
-        Some(p) => Some(
-            serde_json::from_str(
-                &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-            )
-            .with_context(|| format!("parsing {}", p.display()))?,
-        ),
-        None => None,
     };
     let steps = a.steps;
     let report = run(&HilOptions {
@@ -115,6 +120,22 @@ pub fn hil(a: &HilCli) -> anyhow::Result<ExitCode> {
     Ok(super::exit_for(report.bit_exact && report.timeouts == 0 && report.errors == 0))
 }
 
+/// What `hil` needs of the blob, checked before anything is built: a reacher MLP that the
+/// board's firmware takes in `slot` (the checks of `sf-train image`).
+fn check_blob(blob: &[u8], board: Board, slot: sf_train::hil::image::Slot) -> anyhow::Result<()> {
+    use sf_train::reacher::config::{ACTIONS, FEATURES};
+    sf_train::hil::image::slot_segment(board, blob, slot, 1)?;
+    let model = sf_infer::Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("not a valid blob ({e})"))?;
+    anyhow::ensure!(model.obs_frac_bits().is_some(), "a tabular blob; hil runs the reacher's MLP blobs");
+    anyhow::ensure!(
+        model.features() == FEATURES && model.actions() == ACTIONS,
+        "not a reacher model ({} features and {} actions, the reacher has {FEATURES} and {ACTIONS})",
+        model.features(),
+        model.actions()
+    );
+    Ok(())
+}
+
 pub fn print_report(r: &HilReport) {
     println!("HIL on {} ({} decisions, {:.1} s):", r.board.name(), r.decisions, r.wall_seconds);
     println!("  {:>10} {:>12} {:>12}", "target", "device", "host int8");
@@ -129,12 +150,37 @@ pub fn print_report(r: &HilReport) {
         r.golden_checked,
         r.golden_mismatches
     );
-    println!(
-        "  ticks/decision folded min {} median {} max {}; unfolded median {}; SetTask (fold) median {}",
-        r.ticks.min, r.ticks.median, r.ticks.max, r.ticks_unfolded.median, r.fold_ticks.median
-    );
+    // Unfolded decisions are timed only by the golden replay.
+    let unfolded = (r.golden_checked > 0).then_some(&r.ticks_unfolded);
+    println!("{}", ticks_line(&r.ticks, unfolded, &r.fold_ticks));
     println!(
         "  flash {} B, RAM {} B (static {} + stack peak {}), timeouts {}, errors {}",
         r.flash_bytes, r.ram_bytes, r.static_ram_bytes, r.stack_peak_bytes, r.timeouts, r.errors
     );
+}
+
+/// The line of decision costs; `unfolded` is `None` when none was timed (no `--golden`).
+fn ticks_line(folded: &Spread, unfolded: Option<&Spread>, fold: &Spread) -> String {
+    let unfolded = match unfolded {
+        Some(u) => format!("unfolded median {}", u.median),
+        None => "unfolded not measured (needs --golden)".to_string(),
+    };
+    format!(
+        "  ticks/decision folded min {} median {} max {}; {unfolded}; SetTask (fold) median {}",
+        folded.min, folded.median, folded.max, fold.median
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unmeasured_unfolded_ticks_are_said_so_not_printed_as_zero() {
+        let s = Spread { min: 10, median: 20, max: 30 };
+        let line = ticks_line(&s, None, &s);
+        assert!(line.contains("unfolded not measured (needs --golden)"), "{line}");
+        assert!(!line.contains("unfolded median 0"), "{line}");
+        assert!(ticks_line(&s, Some(&s), &s).contains("unfolded median 20"));
+    }
 }

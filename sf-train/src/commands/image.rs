@@ -36,12 +36,16 @@ pub struct ImageCli {
 
 pub fn image(a: &ImageCli) -> anyhow::Result<ExitCode> {
     // Everything is read and checked before the one file is written.
+    sf_train::outfile::check(&a.out, "--out")?;
     let model_path = super::resolve_input(&a.model, "--model")?;
     let blob = std::fs::read(&model_path).with_context(|| format!("--model {}", model_path.display()))?;
     let slot = image::slot_segment(a.board, &blob, a.slot, a.seq)
         .with_context(|| format!("--model {}", model_path.display()))?;
     let mut segments = match &a.with_firmware {
-        Some(elf) => image::elf_segments(a.board, elf)?,
+        Some(elf) => {
+            sf_train::hil::elf::check_for_board(elf, "--with-firmware", a.board)?;
+            image::elf_segments(a.board, elf)?
+        }
         None => Vec::new(),
     };
     segments.push(slot.clone());

@@ -131,25 +131,25 @@ pub struct Segment {
 }
 
 /// The slot image of `blob` for `board`: header and blob at the slot's address. The blob must
-/// be a model the board's firmware accepts (it validates, fits the buffers and the slot).
+/// be a model the board's firmware accepts (it validates, fits the buffers and the slot). The
+/// errors name no flag: the caller adds the flag and path it came from.
 pub fn slot_segment(board: Board, blob: &[u8], slot: Slot, seq: u32) -> anyhow::Result<Segment> {
     let p = board.partition()?;
-    let model = Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("--model: not a valid blob ({e})"))?;
+    let model = Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("not a valid blob ({e})"))?;
     anyhow::ensure!(
         blob.len() as u64 <= p.max_blob(),
-        "--model: {} B does not fit a {} slot ({} B after the {SLOT_HEADER_LEN}-byte header)",
+        "{} B does not fit a {} slot ({} B after the {SLOT_HEADER_LEN}-byte header)",
         blob.len(),
         board.name(),
         p.max_blob()
     );
     anyhow::ensure!(
         !(board == Board::Microbit && model.kind() == ModelKind::Mlp16),
-        "--model: int16 heads (kind 2) are refused by the {} firmware (int8 heads only)",
+        "int16 heads (kind 2) are refused by the {} firmware (int8 heads only)",
         board.name()
     );
-    check_fits(&model, &board.buffers()).map_err(|e| {
-        anyhow::anyhow!("--model: needs more than the {} firmware's buffers ({e})", board.name())
-    })?;
+    check_fits(&model, &board.buffers())
+        .map_err(|e| anyhow::anyhow!("needs more than the {} firmware's buffers ({e})", board.name()))?;
     let mut bytes = SlotHeader::for_blob(blob, seq).emit().to_vec();
     bytes.extend_from_slice(blob);
     Ok(Segment { addr: p.addr(slot), bytes })
@@ -270,25 +270,10 @@ pub fn to_uf2(segments: &[Segment], family: u32) -> Vec<u8> {
     out
 }
 
-/// Writes `bytes` to `path`, which the user named, through a fresh temporary file beside it
-/// (created new, so no other file is ever overwritten) renamed over `path` at the end.
+/// Writes `bytes` to `path`, which the user named as `--out` ([`crate::outfile::write`]: a
+/// fresh temporary file beside it renamed over it, removed on any failure).
 pub fn write_named(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    use std::io::Write;
-    let name = path.file_name().with_context(|| format!("--out {}: not a file name", path.display()))?;
-    let mut tmp_name = name.to_os_string();
-    tmp_name.push(format!(".partial-{}", std::process::id()));
-    let tmp = path.with_file_name(tmp_name);
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&tmp)
-        .with_context(|| format!("--out {}: creating {}", path.display(), tmp.display()))?;
-    let done = f.write_all(bytes).and_then(|()| f.sync_all()).and_then(|()| std::fs::rename(&tmp, path));
-    if let Err(e) = done {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e).with_context(|| format!("--out {}", path.display()));
-    }
-    Ok(())
+    crate::outfile::write(path, "--out", bytes)
 }
 
 #[cfg(test)]
