@@ -136,15 +136,14 @@ fn refusal(board: Board, refused: Option<&str>, serving: Option<bool>) -> String
         None => "the device's model, if it had one, is unchanged",
     };
     let way_out = match (refused, board) {
-        (Some("UpdateUnsupported"), Board::Microbit) => format!(
-            ". The micro:bit's default build has no update path (it keeps to a 27 KiB flash \
+        (Some("UpdateUnsupported"), Board::Microbit) => ". The micro:bit's default build has no update path (it keeps to a 27 KiB flash \
              budget); the build with feature `update` takes updates (about 1.9 KiB more flash, \
              see docs/PARTITION.md): `cd firmware-example && cargo build --release --target thumbv6m-none-eabi \
              --no-default-features --features board-microbit,update`, flash \
              firmware-example/target/thumbv6m-none-eabi/release/firmware-example (e.g. `probe-rs \
              download --chip nRF51822_xxAA` on that file), then update again. Without --port, \
              `sf-train update --board microbit` runs that build in QEMU"
-        ),
+            .to_string(),
         (Some("UpdateUnsupported"), Board::Lm3s6965evb) => ". The LM3S6965 build takes no update \
             (QEMU maps its flash read-only): write the model with `sf-train image` and a flasher, \
             or update an mps2-an386 or a micro:bit built with feature `update`"
