@@ -2,7 +2,7 @@
 # Weight-averaged copies of every finished run of an experiment (`sf-train reacher average`:
 # the mean of each run's two kept checkpoints, 10k steps apart), then the transfer table on them.
 # Usage: bench/average_runs.sh RUNS OUT_RUNS RESULTS SEEDS
-#   e.g. bench/average_runs.sh runs-dueling runs-dueling-avg results/dueling-avg 3,4
+#   e.g. bench/average_runs.sh runs-dueling runs-dueling-avg results/probes/dueling-s34-avg 3,4
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ $# -eq 4 ] || { sed -n 2,5p "$0"; exit 2; }

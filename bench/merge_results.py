@@ -4,7 +4,7 @@ rows do not depend on the other seeds). Mean and std are recomputed as `reacher 
 (the std over per-seed means, n − 1 in the denominator).
 Usage: python3 bench/merge_results.py OUT.json IN.json IN.json...
 e.g.   python3 bench/merge_results.py results/dueling-5seeds/reacher-transfer.json \
-           results/dueling/reacher-transfer.json results/dueling-s34/reacher-transfer.json"""
+           results/dueling/reacher-transfer.json results/probes/dueling-s34/reacher-transfer.json"""
 import json
 import os
 import statistics

@@ -5,7 +5,7 @@
 # Usage: bench/reacher_transfer.sh [SEED...]        (default seeds: 0 1 2)
 # A job whose run directory already exists is resumed from its newest checkpoint.
 # Variants (a probe of one hyper-parameter) set CONFIG, RUNS and OUT, for example
-#   CONFIG=configs/reacher-upd2.toml RUNS=runs-upd2 OUT=results/upd2 bench/reacher_transfer.sh
+#   CONFIG=configs/reacher-upd2.toml RUNS=runs-upd2 OUT=results/probes/upd2 bench/reacher_transfer.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds=("$@")

@@ -3,7 +3,7 @@
 # policies frozen, then UPDATES more updates fitting their SFs to them on the run's replay
 # buffer), two jobs at a time, the DQN baselines included; then the transfer table on them.
 # Usage: bench/settle_runs.sh RUNS OUT_RUNS RESULTS UPDATES SEEDS
-#   e.g. bench/settle_runs.sh runs-dueling-double runs-dds results/dueling-double-settle 100000 0,1,2,3,4
+#   e.g. bench/settle_runs.sh runs-dueling-double runs-dds results/probes/dueling-double-settle 100000 0,1,2,3,4
 # A settled run that already exists is kept (delete it to redo it).
 set -euo pipefail
 cd "$(dirname "$0")/.."

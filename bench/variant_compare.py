@@ -2,7 +2,7 @@
 updates per step), on the seeds both hold. Each side is normalized by its own DQN baseline.
 Usage: python3 bench/variant_compare.py BASE.json VARIANT.json [BASE_LABEL VARIANT_LABEL]
 e.g.   python3 bench/variant_compare.py results/reacher-transfer.json \
-           results/width-256/reacher-transfer.json 64-64 256-256"""
+           results/probes/width-256/reacher-transfer.json 64-64 256-256"""
 import json
 import statistics
 import sys
