@@ -1,7 +1,7 @@
 """Compares two `sf-train reacher results` outputs seed by seed (issue 5's probes: width, γ,
 updates per step), on the seeds both hold. Each side is normalized by its own DQN baseline.
 Usage: python3 bench/variant_compare.py BASE.json VARIANT.json [BASE_LABEL VARIANT_LABEL]
-e.g.   python3 bench/variant_compare.py results/reacher-transfer.json \
+e.g.   python3 bench/variant_compare.py results/probes/candle-3seeds/reacher-transfer.json \
            results/probes/width-256/reacher-transfer.json 64-64 256-256"""
 import json
 import statistics

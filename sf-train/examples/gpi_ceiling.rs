@@ -9,7 +9,7 @@
 //! equals that of `reacher results` on RUNS, and both are normalized by REFERENCE (below).
 //!
 //! `cargo run --release -p sf-train --example gpi_ceiling -- [RUNS] [EPISODES] [HORIZON] [SEEDS]
-//! [REFERENCE]` (defaults `runs 30 60 0,1,2 results/reacher-transfer.json`; about 18 min on 2
+//! [REFERENCE]` (defaults `runs 30 60 0,1,2 results/probes/candle-3seeds/reacher-transfer.json`; about 18 min on 2
 //! cores). REFERENCE is the `reacher results` file whose DQN and random returns normalize the
 //! table; it must hold every seed and test target asked for.
 //!
@@ -119,7 +119,7 @@ fn main() {
         }
         return;
     }
-    let reference = args.get(5).map_or("results/reacher-transfer.json", String::as_str);
+    let reference = args.get(5).map_or("results/probes/candle-3seeds/reacher-transfer.json", String::as_str);
     let results: serde_json::Value =
         serde_json::from_reader(std::fs::File::open(reference).expect("REFERENCE")).expect("REFERENCE json");
     let rows = results["rows"].as_array().unwrap().clone();

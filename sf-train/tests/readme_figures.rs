@@ -130,3 +130,128 @@ fn every_results_folder_is_listed_in_its_readme() {
         }
     }
 }
+
+fn prose(p: &str) -> String {
+    read(p).split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// One `reacher-transfer.json` row: (seed, target, gpi, best source, dqn, random).
+type Row = (u64, u64, f64, f64, f64, f64);
+
+fn rows(p: &str) -> Vec<Row> {
+    let v: serde_json::Value = serde_json::from_str(&read(p)).unwrap();
+    v["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            let f = |k: &str| r[k].as_f64().unwrap_or_else(|| panic!("{p}: {k}"));
+            (r["seed"].as_u64().unwrap(), r["target"].as_u64().unwrap(), f("gpi"), f("best_source"), f("dqn"), f("random"))
+        })
+        .collect()
+}
+
+/// Normalized GPI per seed (the mean over its targets of (gpi − random)/(dqn − random), with the
+/// DQN and random returns of `by`, the table itself unless named), then their mean and sample
+/// standard deviation: as `sf-train reacher results` computes them.
+fn summary(table: &[Row], by: &[Row]) -> (Vec<f64>, f64, f64) {
+    let mut seeds: Vec<u64> = table.iter().map(|r| r.0).collect();
+    seeds.dedup();
+    let per: Vec<f64> = seeds
+        .iter()
+        .map(|&s| {
+            let v: Vec<f64> = table
+                .iter()
+                .filter(|r| r.0 == s)
+                .map(|r| {
+                    let b = by.iter().find(|b| b.0 == s && b.1 == r.1).expect("baseline entry");
+                    (r.2 - b.5) / (b.4 - b.5)
+                })
+                .collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        })
+        .collect();
+    let n = per.len() as f64;
+    let mean = per.iter().sum::<f64>() / n;
+    let sd = (per.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    (per, mean, sd)
+}
+
+fn pm(mean: f64, sd: f64) -> String {
+    format!("{mean:.3} ± {sd:.3}")
+}
+
+/// The range over `targets` of the per-target mean normalized GPI.
+fn range(table: &[Row], targets: std::ops::RangeInclusive<u64>) -> String {
+    let means: Vec<f64> = targets
+        .map(|k| {
+            let v: Vec<f64> = table.iter().filter(|r| r.1 == k).map(|r| (r.2 - r.5) / (r.4 - r.5)).collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        })
+        .collect();
+    let lo = means.iter().copied().fold(f64::MAX, f64::min);
+    let hi = means.iter().copied().fold(f64::MIN, f64::max);
+    format!("{lo:.3}–{hi:.3}")
+}
+
+#[test]
+fn the_headline_is_the_committed_table_of_the_shipped_code() {
+    let fast = rows("results/fast-5seeds/reacher-transfer.json");
+    let candle = rows("results/plain-5seeds/reacher-transfer.json");
+    let (per, mean, sd) = summary(&fast, &fast);
+    // The file's own summary says the same.
+    let v: serde_json::Value = serde_json::from_str(&read("results/fast-5seeds/reacher-transfer.json")).unwrap();
+    assert!((v["mean"].as_f64().unwrap() - mean).abs() < 1e-12 && (v["std"].as_f64().unwrap() - sd).abs() < 1e-12);
+    let seeds = per.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(", ");
+    let (_, cmean, csd) = summary(&fast, &candle);
+    let beats = fast.iter().filter(|r| r.2 > r.3).count();
+    let readme = prose("README.md");
+    for want in [
+        format!("**{}** normalized return over {} seeds", pm(mean, sd), per.len()),
+        format!("({} against the earlier candle-trained DQN baselines)", pm(cmean, csd)),
+        format!("GPI beats the best single source in {beats} of {} seed × task entries", fast.len()),
+        format!("| **all 8** | **{}** (seeds {seeds}) |", pm(mean, sd)),
+        format!("next to a training target | {} |", range(&fast, 4..=7)),
+        format!("between two training targets | {} |", range(&fast, 8..=11)),
+        format!("the same five seeds give {}", pm(cmean, csd)),
+    ] {
+        assert!(readme.contains(&want), "README lacks {want:?}");
+    }
+    let experiments = prose("docs/EXPERIMENTS.md");
+    for want in [
+        format!("**Mean normalized zero-shot GPI return: {}** (seeds 0–4: {seeds};", pm(mean, sd)),
+        format!("the same five seeds give **{}**", pm(cmean, csd)),
+    ] {
+        assert!(experiments.contains(&want), "docs/EXPERIMENTS.md lacks {want:?}");
+    }
+}
+
+#[test]
+fn the_readmes_other_transfer_figures_are_their_tables() {
+    let readme = prose("README.md");
+    let own = |p: &str| {
+        let t = rows(p);
+        let (_, m, s) = summary(&t, &t);
+        pm(m, s)
+    };
+    let plain = rows("results/plain-5seeds/reacher-transfer.json");
+    let by_plain = |p: &str| {
+        let (_, m, s) = summary(&rows(p), &plain);
+        pm(m, s)
+    };
+    let candle3 = own("results/probes/candle-3seeds/reacher-transfer.json");
+    for want in [
+        format!("{} for the shipped config (both candle-trained)", own("results/plain-5seeds/reacher-transfer.json")),
+        format!("dueling heads score best, {} over 5 seeds", own("results/dueling-5seeds/reacher-transfer.json")),
+        format!(
+            "scores {} against {} shared",
+            own("results/per-policy-dueling/reacher-transfer.json"),
+            own("results/dueling/reacher-transfer.json")
+        ),
+        format!("0.849 ± 0.023 over 5 seeds and {candle3} over seeds 0–2"),
+        format!("**{}** normalized", by_plain("results/usfa/reacher-transfer.json")),
+        format!("gives {}", by_plain("results/usfa-clean/reacher-transfer.json")),
+    ] {
+        assert!(readme.contains(&want), "README lacks {want:?}");
+    }
+}

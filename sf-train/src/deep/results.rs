@@ -239,8 +239,7 @@ pub fn collect(
     })
 }
 
-/// Draws the table's two pictures into `out`: `reacher-zero-shot.png`, the mean normalized
-/// return per test target over the seeds with their standard deviation as error bars, and
+/// Draws the table's two pictures into `out`: `reacher-zero-shot.png` ([`plot_zero_shot`]) and
 /// `reacher-learning-curves.png`, the evaluation curve of each training task in `history` (one
 /// run's, e.g. seed 0's).
 pub fn plot(
@@ -249,7 +248,30 @@ pub fn plot(
     tasks: usize,
     out: &Path,
 ) -> anyhow::Result<()> {
-    use crate::plot::{grouped_bars, line_chart, Bars, Series};
+    use crate::plot::{line_chart, Series};
+    plot_zero_shot(r, out)?;
+    let labels: Vec<String> = (0..tasks).map(|j| format!("task {j} (target {j})")).collect();
+    let series: Vec<Series> = labels
+        .iter()
+        .enumerate()
+        .map(|(j, label)| Series {
+            label,
+            points: history.iter().filter(|h| h.task == j).map(|h| (h.step as f64, h.eval_return)).collect(),
+        })
+        .collect();
+    line_chart(
+        &out.join("reacher-learning-curves.png"),
+        "SF-DQN learning curves (GPI return on the current training task)",
+        "environment steps",
+        "return (100 steps)",
+        &series,
+    )
+}
+
+/// Draws `out/reacher-zero-shot.png`: the mean normalized return per test target over the
+/// seeds, with their standard deviation as error bars.
+pub fn plot_zero_shot(r: &TransferResults, out: &Path) -> anyhow::Result<()> {
+    use crate::plot::{grouped_bars, Bars};
     let seeds = r.per_seed_mean.len();
     let cats: Vec<String> = TEST_TARGETS.iter().map(|k| format!("target {k}")).collect();
     let stats_of = |f: &dyn Fn(&Row) -> f64| -> (Vec<f64>, Vec<f64>) {
@@ -277,22 +299,6 @@ pub fn plot(
             Bars { label: "best single source", values: src, errors: spread(src_sd) },
             Bars { label: "DQN on the task", values: vec![1.0; TEST_TARGETS.len()], errors: None },
         ],
-    )?;
-    let labels: Vec<String> = (0..tasks).map(|j| format!("task {j} (target {j})")).collect();
-    let series: Vec<Series> = labels
-        .iter()
-        .enumerate()
-        .map(|(j, label)| Series {
-            label,
-            points: history.iter().filter(|h| h.task == j).map(|h| (h.step as f64, h.eval_return)).collect(),
-        })
-        .collect();
-    line_chart(
-        &out.join("reacher-learning-curves.png"),
-        "SF-DQN learning curves (GPI return on the current training task)",
-        "environment steps",
-        "return (100 steps)",
-        &series,
     )
 }
 
@@ -490,3 +496,4 @@ pub fn plot_sweep(r: &SweepResults, out: &Path) -> anyhow::Result<()> {
         ],
     )
 }
+
