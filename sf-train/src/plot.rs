@@ -226,6 +226,92 @@ pub fn grouped_bars(
     Ok(())
 }
 
+/// A reference level per category, drawn as a horizontal line across the category's width
+/// (e.g. what a random policy and a per-task DQN score on each task).
+pub struct Reference<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// One value per category.
+    pub values: Vec<f64>,
+    /// Line colour.
+    pub color: RGBColor,
+}
+
+/// One dot per category and series, side by side within the category, against `references`
+/// drawn as lines across each category. Dots carry no baseline at zero, so the y axis spans
+/// only the data and the references: a difference of one return point is visible, and no bar
+/// length suggests a ratio.
+pub fn dots_with_references(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    categories: &[String],
+    series: &[Bars<'_>],
+    references: &[Reference<'_>],
+) -> anyhow::Result<()> {
+    let (width, height) = (1000, 540);
+    let labels: Vec<String> = series
+        .iter()
+        .map(|s| s.label.to_string())
+        .chain(references.iter().map(|r| r.label.to_string()))
+        .collect();
+    let strip = legend_height(labels.len(), longest(&labels), width);
+    let values =
+        series.iter().flat_map(|s| s.values.iter()).chain(references.iter().flat_map(|r| r.values.iter()));
+    let (lo, hi) = values.fold((f64::MAX, f64::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    if lo > hi {
+        anyhow::bail!("nothing to plot for {}", path.display());
+    }
+    let root = BitMapBackend::new(path, (width, height + strip)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (top, bottom) = root.split_vertically(height);
+    let pad = ((hi - lo) * 0.06).max(0.5);
+    let n = categories.len();
+    let mut chart = ChartBuilder::on(&top)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..n as f64, (lo - pad).floor()..(hi + pad).ceil())?;
+    let cats = categories.to_vec();
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n * 2 + 1)
+        .x_label_formatter(&move |x| {
+            let i = x.floor() as usize;
+            if (x - x.floor() - 0.5).abs() < 1e-6 && i < cats.len() {
+                cats[i].clone()
+            } else {
+                String::new()
+            }
+        })
+        .y_desc(y_label)
+        .axis_desc_style(("sans-serif", 16))
+        .draw()?;
+    let mut entries = Vec::new();
+    for r in references {
+        chart.draw_series(r.values.iter().enumerate().map(|(i, &y)| {
+            PathElement::new(vec![(i as f64 + 0.08, y), (i as f64 + 0.92, y)], r.color.stroke_width(3))
+        }))?;
+    }
+    let step = 0.7 / series.len().max(1) as f64;
+    for (si, s) in series.iter().enumerate() {
+        let color = Palette99::pick(si).to_rgba();
+        let x_of = |i: usize| i as f64 + 0.15 + step * (si as f64 + 0.5);
+        chart.draw_series(
+            s.values.iter().enumerate().map(|(i, &y)| Circle::new((x_of(i), y), 6, color.filled())),
+        )?;
+        entries.push((s.label.to_string(), color, Mark::Dot));
+    }
+    for r in references {
+        entries.push((r.label.to_string(), r.color.to_rgba(), Mark::Line));
+    }
+    legend_strip(&bottom, &entries)?;
+    root.present()?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -221,14 +221,14 @@ pub fn demo(
 
     println!("[4/4] plots");
     use sf_train::plot::Bars;
-    let cats: Vec<String> =
-        sf_train::reacher::config::TEST_TARGETS.iter().map(|k| format!("target {k}")).collect();
+    // What a return means: the headline table's random and per-task DQN returns, drawn beside.
+    let baselines = sf_train::deep::results::TargetBaselines::read(
+        &root.join("results/fast-5seeds/reacher-transfer.json"),
+    )?;
     let returns_png = out.join("reacher-returns.png");
-    sf_train::plot::grouped_bars(
+    sf_train::deep::results::plot_returns(
         &returns_png,
         &format!("Zero-shot GPI return on the 8 test tasks ({episodes} episodes each)"),
-        "return (100 steps)",
-        &cats,
         &[
             Bars { label: "f32 (host)", values: q.returns.iter().map(|r| r.f32).collect(), errors: None },
             Bars {
@@ -243,6 +243,7 @@ pub fn demo(
             },
             Bars { label: "USFA-GPI f32 (host)", values: usfa.clone(), errors: None },
         ],
+        &baselines,
     )?;
     let arm_png = out.join("hil-arm-target8.png");
     // Test task 4 is target 8, (0.1, 0.1). The title states how close the firmware's episode

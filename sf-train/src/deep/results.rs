@@ -156,6 +156,86 @@ impl Baselines {
     }
 }
 
+/// Per test target, the mean over a table's seeds of the random policy's and the per-task DQN's
+/// return: the two references against which a bare return on the reacher reads (random scores
+/// 73–84 on these tasks, DQN 88–97).
+#[derive(Debug, Clone)]
+pub struct TargetBaselines {
+    /// The table's file.
+    pub path: std::path::PathBuf,
+    /// Seeds the means are over.
+    pub seeds: usize,
+    /// Evaluation episodes per entry of the table.
+    pub episodes: usize,
+    /// Mean random return per target of [`TEST_TARGETS`].
+    pub random: Vec<f64>,
+    /// Mean DQN return per target of [`TEST_TARGETS`].
+    pub dqn: Vec<f64>,
+}
+
+impl TargetBaselines {
+    /// Reads a `reacher-transfer.json` that holds every test target.
+    pub fn read(path: &Path) -> anyhow::Result<TargetBaselines> {
+        let p = path.display();
+        let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("reading {p}: {e}"))?;
+        let table: TransferResults = serde_json::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("{p}: not a reacher-transfer.json: {e}"))?;
+        let mut random = Vec::new();
+        let mut dqn = Vec::new();
+        for k in TEST_TARGETS {
+            let rows: Vec<&Row> = table.rows.iter().filter(|r| r.target == k).collect();
+            anyhow::ensure!(!rows.is_empty(), "{p} has no entry for test target {k}");
+            let n = rows.len() as f64;
+            random.push(rows.iter().map(|r| r.random).sum::<f64>() / n);
+            dqn.push(rows.iter().map(|r| r.dqn).sum::<f64>() / n);
+        }
+        Ok(TargetBaselines {
+            path: path.to_path_buf(),
+            seeds: table.per_seed_mean.len(),
+            episodes: table.episodes,
+            random,
+            dqn,
+        })
+    }
+}
+
+/// Draws `path`: the return of each of `series` on each test target as dots, against the random
+/// policy's and the per-task DQN's returns of `baselines` as lines, on a y axis that spans just
+/// those (no bar from 0 to suggest that 90 of 100 is 90 % of something).
+pub fn plot_returns(
+    path: &Path,
+    title: &str,
+    series: &[crate::plot::Bars<'_>],
+    baselines: &TargetBaselines,
+) -> anyhow::Result<()> {
+    use crate::plot::{dots_with_references, Reference};
+    use plotters::style::RGBColor;
+    let cats: Vec<String> = TEST_TARGETS.iter().map(|k| format!("target {k}")).collect();
+    let from = format!(
+        "mean of {} seeds, {} episodes, {}",
+        baselines.seeds,
+        baselines.episodes,
+        baselines
+            .path
+            .parent()
+            .and_then(|d| d.file_name())
+            .map_or("".into(), |d| format!("results/{}", d.to_string_lossy()))
+    );
+    let random = format!("random policy ({from})");
+    let dqn = format!("DQN trained on the task ({from})");
+    dots_with_references(
+        path,
+        title,
+        "return of a 100-step episode (sum of the reward φ·w)",
+        &cats,
+        series,
+        &[
+            Reference { label: &dqn, values: baselines.dqn.clone(), color: RGBColor(0, 0, 0) },
+            Reference { label: &random, values: baselines.random.clone(), color: RGBColor(150, 150, 150) },
+        ],
+    )
+}
+
 /// Evaluates the transfer run of each seed ([`transfer_run`]) and the DQN baselines
 /// `runs/dqn-t{k}-s{seed}` (or those of `baselines`), each of which must have finished, with each
 /// run's `epsilon_test`, or with `epsilon` (in [0, 1]) for all of them when given.
@@ -497,3 +577,43 @@ pub fn plot_sweep(r: &SweepResults, out: &Path) -> anyhow::Result<()> {
     )
 }
 
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    fn headline() -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../results/fast-5seeds/reacher-transfer.json")
+    }
+
+    #[test]
+    fn the_demo_plot_reads_its_references_from_the_headline_table() {
+        let b = TargetBaselines::read(&headline()).unwrap();
+        assert_eq!((b.seeds, b.episodes, b.random.len(), b.dqn.len()), (5, 30, 8, 8));
+        for (r, d) in b.random.iter().zip(&b.dqn) {
+            assert!((70.0..85.0).contains(r) && (88.0..98.0).contains(d) && d > r, "random {r}, DQN {d}");
+        }
+        // The demo's four series, about where the shipped checkpoint's returns sit.
+        let gpi: Vec<f64> = b.dqn.iter().map(|d| d - 2.5).collect();
+        let series = [
+            crate::plot::Bars { label: "f32 (host)", values: gpi.clone(), errors: None },
+            crate::plot::Bars { label: "int8 sf-infer (host)", values: gpi.clone(), errors: None },
+            crate::plot::Bars { label: "int8 firmware (mps2-an386)", values: gpi.clone(), errors: None },
+            crate::plot::Bars {
+                label: "USFA-GPI f32 (host)",
+                values: gpi.iter().map(|g| g - 1.0).collect(),
+                errors: None,
+            },
+        ];
+        let png = std::env::temp_dir().join(format!("sf-demo-returns-{}.png", std::process::id()));
+        plot_returns(&png, "Zero-shot GPI return on the 8 test tasks (2 episodes each)", &series, &b)
+            .unwrap();
+        assert_eq!(std::fs::read(&png).map(|b| b[..4].to_vec()).unwrap_or_default(), b"\x89PNG");
+        if std::env::var_os("SF_KEEP_PLOT").is_none() {
+            let _ = std::fs::remove_file(&png);
+        }
+        let missing = std::env::temp_dir().join("sf-no-such-table.json");
+        let e = TargetBaselines::read(&missing).unwrap_err().to_string();
+        assert!(e.contains("sf-no-such-table.json"), "{e}");
+    }
+}
