@@ -26,7 +26,9 @@ fn text_files() -> Vec<PathBuf> {
     while let Some(dir) = stack.pop() {
         for e in std::fs::read_dir(&dir).unwrap().flatten() {
             let name = e.file_name().to_string_lossy().to_string();
-            if name.starts_with('.') || ["target", "out", "logs"].contains(&name.as_str()) || name.starts_with("runs")
+            if name.starts_with('.')
+                || ["target", "out", "logs"].contains(&name.as_str())
+                || name.starts_with("runs")
             {
                 continue;
             }
@@ -63,9 +65,10 @@ fn results_paths(text: &str) -> Vec<String> {
 /// `a/{b,c}/d` → `a/b/d`, `a/c/d` (one level of braces is all the docs use).
 fn expand_braces(p: &str) -> Vec<String> {
     match (p.find('{'), p.find('}')) {
-        (Some(a), Some(b)) if a < b => {
-            p[a + 1..b].split(',').flat_map(|alt| expand_braces(&format!("{}{alt}{}", &p[..a], &p[b + 1..]))).collect()
-        }
+        (Some(a), Some(b)) if a < b => p[a + 1..b]
+            .split(',')
+            .flat_map(|alt| expand_braces(&format!("{}{alt}{}", &p[..a], &p[b + 1..])))
+            .collect(),
         _ => vec![p.to_string()],
     }
 }
@@ -87,7 +90,7 @@ fn exists(p: &str) -> bool {
 
 /// Paths the docs name as a command's output or a placeholder, not as a committed result.
 const NOT_COMMITTED: [&str; 2] = [
-    "results/sweep-smoke",        // the README's `reacher results --out` for a sweep of its own
+    "results/sweep-smoke", // the README's `reacher results --out` for a sweep of its own
     "results/sweep-results.json", // the file inside a sweep folder (docs/SWEEPS.md's tree)
 ];
 
@@ -98,7 +101,8 @@ fn every_results_path_cited_exists() {
     for f in text_files() {
         let Ok(text) = std::fs::read_to_string(&f) else { continue }; // binary
         for p in results_paths(&text) {
-            let placeholder = p.contains('…') || p.split('/').any(|c| c.len() > 1 && c.chars().all(|c| c.is_ascii_uppercase()));
+            let placeholder = p.contains('…')
+                || p.split('/').any(|c| c.len() > 1 && c.chars().all(|c| c.is_ascii_uppercase()));
             if p == "results/" || placeholder || NOT_COMMITTED.contains(&p.as_str()) {
                 continue;
             }
@@ -146,7 +150,14 @@ fn rows(p: &str) -> Vec<Row> {
         .iter()
         .map(|r| {
             let f = |k: &str| r[k].as_f64().unwrap_or_else(|| panic!("{p}: {k}"));
-            (r["seed"].as_u64().unwrap(), r["target"].as_u64().unwrap(), f("gpi"), f("best_source"), f("dqn"), f("random"))
+            (
+                r["seed"].as_u64().unwrap(),
+                r["target"].as_u64().unwrap(),
+                f("gpi"),
+                f("best_source"),
+                f("dqn"),
+                f("random"),
+            )
         })
         .collect()
 }
@@ -200,8 +211,11 @@ fn the_headline_is_the_committed_table_of_the_shipped_code() {
     let candle = rows("results/plain-5seeds/reacher-transfer.json");
     let (per, mean, sd) = summary(&fast, &fast);
     // The file's own summary says the same.
-    let v: serde_json::Value = serde_json::from_str(&read("results/fast-5seeds/reacher-transfer.json")).unwrap();
-    assert!((v["mean"].as_f64().unwrap() - mean).abs() < 1e-12 && (v["std"].as_f64().unwrap() - sd).abs() < 1e-12);
+    let v: serde_json::Value =
+        serde_json::from_str(&read("results/fast-5seeds/reacher-transfer.json")).unwrap();
+    assert!(
+        (v["mean"].as_f64().unwrap() - mean).abs() < 1e-12 && (v["std"].as_f64().unwrap() - sd).abs() < 1e-12
+    );
     let seeds = per.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(", ");
     let (_, cmean, csd) = summary(&fast, &candle);
     let beats = fast.iter().filter(|r| r.2 > r.3).count();
@@ -241,8 +255,14 @@ fn the_readmes_other_transfer_figures_are_their_tables() {
     };
     let candle3 = own("results/probes/candle-3seeds/reacher-transfer.json");
     for want in [
-        format!("{} for the shipped config (both candle-trained)", own("results/plain-5seeds/reacher-transfer.json")),
-        format!("dueling heads score best, {} over 5 seeds", own("results/dueling-5seeds/reacher-transfer.json")),
+        format!(
+            "{} for the shipped config (both candle-trained)",
+            own("results/plain-5seeds/reacher-transfer.json")
+        ),
+        format!(
+            "dueling heads score best, {} over 5 seeds",
+            own("results/dueling-5seeds/reacher-transfer.json")
+        ),
         format!(
             "scores {} against {} shared",
             own("results/per-policy-dueling/reacher-transfer.json"),
@@ -254,4 +274,59 @@ fn the_readmes_other_transfer_figures_are_their_tables() {
     ] {
         assert!(readme.contains(&want), "README lacks {want:?}");
     }
+}
+
+/// The demo's summary, as the README shows it, quotes the M4F's flash and RAM that the firmware
+/// table gives (which `tests/tests/hil.rs` checks against the build).
+#[test]
+fn the_demo_summary_quotes_the_firmware_table() {
+    let readme = read("README.md");
+    let demo = readme
+        .lines()
+        .find(|l| l.trim_start().starts_with("mps2-an386 flash / RAM"))
+        .expect("the demo summary's flash / RAM line");
+    let figures: Vec<u64> = demo.split_whitespace().filter_map(|w| w.parse().ok()).collect();
+    let row = readme
+        .lines()
+        .skip_while(|l| !l.starts_with("| board | firmware flash (no model) |"))
+        .find(|l| l.starts_with("| MPS2-AN386, Cortex-M4F"))
+        .expect("the firmware table's M4F row");
+    let cells: Vec<u64> = row
+        .split('|')
+        .skip(2)
+        .take(2)
+        .map(|c| c.trim().trim_end_matches(" B").replace(' ', "").parse().unwrap())
+        .collect();
+    assert_eq!(figures, cells, "demo summary {demo:?} against the table's {row:?}");
+}
+
+/// The export section's GPI bound is its formula on the figures beside it: 2/(1−γ)·(φ_max·
+/// min_j‖w − w_j‖ + ε), φ_max = √12, the nearest training target √2 away on every test task
+/// (a one-hot against another), and ε the table's own.
+#[test]
+fn the_export_bound_is_its_formula_on_the_quoted_epsilon() {
+    let readme = prose("README.md");
+    let eps: f64 = readme
+        .split("| ε = max \\|Q_f32 − Q_int8\\| (folded and unfolded paths) | ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .expect("the export table's ε row")
+        .parse()
+        .unwrap();
+    let config = read("configs/reacher.toml");
+    let gamma: f64 = config
+        .lines()
+        .find_map(|l| {
+            l.split_once('=').filter(|(k, _)| k.trim() == "gamma").map(|(_, v)| v.trim().to_string())
+        })
+        .expect("gamma in configs/reacher.toml")
+        .split('#')
+        .next()
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    let bound = 2.0 / (1.0 - gamma) * (12f64.sqrt() * 2f64.sqrt() + eps);
+    let want = format!("φ_max = √12 | {bound:.2} per test task |");
+    assert!(readme.contains(&want), "README lacks {want:?} (ε = {eps}, γ = {gamma})");
 }

@@ -52,6 +52,79 @@ fn budgets() -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(repo("firmware-example/budgets.json")).unwrap()).unwrap()
 }
 
+/// The README's figures for `board`'s model-less default build, from its table headed
+/// `| board | firmware flash (no model) | RAM (static + stack peak) |`: flash, and RAM where
+/// given. The build decides them, so a change that moves them must move the README too.
+fn readme_sizes(board: Board) -> (u64, Option<u64>) {
+    let readme = std::fs::read_to_string(repo("README.md")).unwrap();
+    let row_name = match board.name() {
+        "mps2-an386" => "MPS2-AN386, Cortex-M4F",
+        "lm3s6965evb" => "LM3S6965, Cortex-M3",
+        _ => "micro:bit, Cortex-M0",
+    };
+    let rows: Vec<Vec<String>> = readme
+        .lines()
+        .skip_while(|l| !l.starts_with("| board | firmware flash (no model) |"))
+        .take_while(|l| l.starts_with('|'))
+        .map(|l| l.split('|').map(|c| c.trim().to_string()).collect())
+        .collect();
+    let row = rows
+        .iter()
+        .find(|c| c[1] == row_name || c[1].starts_with(&format!("{row_name} (")))
+        .unwrap_or_else(|| panic!("the README's firmware table has no row {row_name:?}"));
+    let bytes = |s: &str| s.strip_suffix(" B").map(|n| n.replace(' ', "").parse::<u64>().unwrap());
+    (bytes(&row[2]).expect("flash in B"), bytes(&row[3]))
+}
+
+/// `r`'s flash (and, for a whole clean run, RAM) against the README's table.
+fn check_readme_sizes(r: &HilReport, whole_run: bool) {
+    let (flash, ram) = readme_sizes(r.board);
+    assert_eq!(
+        r.flash_bytes,
+        flash,
+        "{}: the build takes {} B of flash, the README says {flash} B",
+        r.board.name(),
+        r.flash_bytes
+    );
+    if let (true, Some(ram)) = (whole_run, ram) {
+        assert_eq!(
+            r.ram_bytes,
+            ram,
+            "{}: RAM {} B (static + stack peak), the README says {ram} B",
+            r.board.name(),
+            r.ram_bytes
+        );
+    }
+}
+
+/// The README's flash figure for `board`'s model-less build with `--features universal` ("the
+/// firmware takes A B on the M4F, B B on the M3 and C B on the M0").
+fn readme_universal_flash(board: Board) -> u64 {
+    let readme =
+        std::fs::read_to_string(repo("README.md")).unwrap().split_whitespace().collect::<Vec<_>>().join(" ");
+    let from =
+        readme.find("`UniversalUnsupported`) the firmware takes ").expect("the README's universal sizes");
+    let text = &readme[from..];
+    let parts: Vec<u64> = text[..text.find(" on the M0.").expect("… on the M0.")]
+        .split(" B on the ")
+        .take(3)
+        .map(|s| s.trim_end_matches(" B"))
+        .map(|s| {
+            s.rsplit(|c: char| !(c.is_ascii_digit() || c == ' '))
+                .next()
+                .unwrap()
+                .replace(' ', "")
+                .parse()
+                .unwrap()
+        })
+        .collect();
+    parts[match board.name() {
+        "mps2-an386" => 0,
+        "lm3s6965evb" => 1,
+        _ => 2,
+    }]
+}
+
 /// The model-less firmware for `board`, built once into the firmware's own target dir.
 fn firmware(board: Board) -> PathBuf {
     build_firmware(board, None, &[], None).unwrap()
@@ -144,6 +217,8 @@ fn check_instructions(r: &HilReport) {
 fn m4f_is_bit_exact_and_survives_every_fault() {
     let r = run(&options(Board::Mps2An386, firmware(Board::Mps2An386), Fault::ALL.to_vec())).unwrap();
     check_clean_run(&r);
+    // The faults cost no stack beyond a clean run's (the demo's figure).
+    check_readme_sizes(&r, true);
     assert_eq!(r.faults_injected, Fault::ALL.to_vec());
     // Every fault but silence draws at least one Error frame, each with its own code.
     for code in ["FrameCrc", "FrameOverflow", "FrameMalformed", "InputLengthMismatch"] {
@@ -156,6 +231,7 @@ fn m4f_is_bit_exact_and_survives_every_fault() {
 fn m0_is_bit_exact_within_26k_flash_and_8k_ram_without_the_model() {
     let r = run(&options(Board::Microbit, firmware(Board::Microbit), Vec::new())).unwrap();
     check_clean_run(&r);
+    check_readme_sizes(&r, true);
     assert_eq!(r.errors, 0);
     assert!(r.flash_bytes <= 26 * 1024, "M0 firmware flash {} B > 26 KiB", r.flash_bytes);
     assert!(r.ram_bytes <= 8 * 1024, "M0 RAM {} B (static + stack peak) > 8 KiB", r.ram_bytes);
@@ -192,6 +268,14 @@ fn the_universal_model_is_bit_exact_on_every_board_and_fits_the_m0() {
             );
         }
         assert!(r.bit_exact && r.timeouts == 0 && r.errors == 0, "{}", board.name());
+        let readme = readme_universal_flash(board);
+        assert_eq!(
+            r.flash_bytes,
+            readme,
+            "{}: universal firmware {} B of flash, the README says {readme} B",
+            board.name(),
+            r.flash_bytes
+        );
         assert!(r.instructions.decision_folded < r.instructions.decision_unfolded, "{}", board.name());
         let v = serde_json::to_value(&r).unwrap();
         assert_eq!(v["macs"]["folded"].as_u64(), Some(model.macs_per_decision_folded() as u64));
@@ -384,6 +468,7 @@ fn m3_builds_and_runs_within_budget() {
     let r = run(&o).unwrap();
     println!("{}", serde_json::to_string(&r).unwrap());
     assert!(r.bit_exact && r.mismatches == 0 && r.decisions == 20);
+    check_readme_sizes(&r, false);
     let (flash, ram) = budget(r.board);
     assert!(
         r.flash_bytes <= flash && r.ram_bytes <= ram,
