@@ -104,37 +104,15 @@ step "kernels: the shipped firmware runs the assembly kernels (disassembly check
 ./scripts/check-kernels.sh
 
 step "CMSIS-NN peer: the same network through CMSIS-NN's kernels, checked against sf-infer on the device"
-# bench/cmsis-peer exits non-zero when the peer's trunk activations, ψ or folded outputs differ
-# from sf-infer's (bench/results/mcu.md states the relation per layer); bench/mcu.sh times it.
-# CMSIS-NN is Arm's tree, not this repository's: it is found at $CMSIS_NN, else at
-# ../shared/peers/cmsis-nn beside the clone. Without it the step is skipped and counted as such,
-# except under CI=true, where it must run.
-if [ -z "${CMSIS_NN:-}" ] && [ -d ../shared/peers/cmsis-nn ]; then
-    CMSIS_NN=$(cd ../shared/peers/cmsis-nn && pwd)
-fi
-if [ -n "${CMSIS_NN:-}" ] && [ -f "$CMSIS_NN/Include/arm_nnfunctions.h" ]; then
-    export CMSIS_NN
-    peer_log=$(mktemp)
-    for b in "thumbv7em-none-eabihf board-mps2-an386" "thumbv7m-none-eabi board-lm3s6965evb" "thumbv6m-none-eabi board-microbit"; do
-        read -r target feature <<<"$b"
-        if ! (cd bench/cmsis-peer && cargo run --release --quiet --target "$target" --no-default-features \
-            --features "$feature" </dev/null >"$peer_log" 2>&1); then
-            tail -20 "$peer_log" >&2
-            echo "cmsis-peer on $feature failed (log above)" >&2
-            exit 1
-        fi
-        echo "cmsis-peer $feature: outputs checked, $(grep -c . "$peer_log") report lines"
-    done
-    rm -f "$peer_log"
-elif [ "${CI:-}" = true ]; then
-    echo "CMSIS-NN not found (CMSIS_NN=${CMSIS_NN:-unset}, no ../shared/peers/cmsis-nn): CI must run the peer check" >&2
-    exit 1
-else
-    echo "SKIPPED: CMSIS-NN not found (CMSIS_NN=${CMSIS_NN:-unset}, no ../shared/peers/cmsis-nn)."
-    echo "  To run it: CMSIS_NN=/path/to/CMSIS-NN ./scripts/test.sh  (a checkout of github.com/ARM-software/CMSIS-NN;"
-    echo "  the step compiles Source/FullyConnectedFunctions and Source/NNSupportFunctions from it)."
-    skipped=$((skipped + 3))
-fi
+# Needs Arm's CMSIS-NN tree ($CMSIS_NN or ../shared/peers/cmsis-nn): without it the script
+# exits 77 and the check counts as 3 skipped (one per board), except under CI=true.
+peer_rc=0
+./scripts/cmsis-peer.sh || peer_rc=$?
+case $peer_rc in
+    0) ;;
+    77) skipped=$((skipped + 3)) ;;
+    *) exit "$peer_rc" ;;
+esac
 
 step "no-panic proof: a probe calling sf-infer's whole public API must link without a panic handler"
 ./scripts/no-panic.sh
