@@ -76,21 +76,28 @@ fn readme_sizes(board: Board) -> (u64, Option<u64>) {
     (bytes(&row[2]).expect("flash in B"), bytes(&row[3]))
 }
 
-/// `r`'s flash (and, for a whole clean run, RAM) against the README's table.
+/// How far a measured size may sit from the README's figure: 0.5 %. The same sources build a
+/// few bytes larger or smaller in another folder (a clone's path enters the crates' hashes and so
+/// the code layout: 4 B on the M4F default build and 28 B on its universal build between three
+/// clones), so an exact figure would hold only in the folder that measured it.
+fn near_readme(measured: u64, readme: u64) -> bool {
+    measured.abs_diff(readme) * 200 <= readme
+}
+
+/// `r`'s flash (and, for a whole clean run, RAM) against the README's table, within
+/// [`near_readme`].
 fn check_readme_sizes(r: &HilReport, whole_run: bool) {
     let (flash, ram) = readme_sizes(r.board);
-    assert_eq!(
-        r.flash_bytes,
-        flash,
-        "{}: the build takes {} B of flash, the README says {flash} B",
+    assert!(
+        near_readme(r.flash_bytes, flash),
+        "{}: the build takes {} B of flash, the README says {flash} B (more than 0.5 % apart)",
         r.board.name(),
         r.flash_bytes
     );
     if let (true, Some(ram)) = (whole_run, ram) {
-        assert_eq!(
-            r.ram_bytes,
-            ram,
-            "{}: RAM {} B (static + stack peak), the README says {ram} B",
+        assert!(
+            near_readme(r.ram_bytes, ram),
+            "{}: RAM {} B (static + stack peak), the README says {ram} B (more than 0.5 % apart)",
             r.board.name(),
             r.ram_bytes
         );
@@ -271,10 +278,9 @@ fn the_universal_model_is_bit_exact_on_every_board_and_fits_the_m0() {
         }
         assert!(r.bit_exact && r.timeouts == 0 && r.errors == 0, "{}", board.name());
         let readme = readme_universal_flash(board);
-        assert_eq!(
-            r.flash_bytes,
-            readme,
-            "{}: universal firmware {} B of flash, the README says {readme} B",
+        assert!(
+            near_readme(r.flash_bytes, readme),
+            "{}: universal firmware {} B of flash, the README says {readme} B (more than 0.5 % apart)",
             board.name(),
             r.flash_bytes
         );
