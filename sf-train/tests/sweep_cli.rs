@@ -144,7 +144,7 @@ fn a_local_sweep_runs_resumes_and_skips() {
     ]);
     let (out, err) = text(&o);
     assert!(o.status.success(), "{out}{err}");
-    assert!(out.contains("base-lr=0.0005 GPI") && out.contains("over 2 seed(s)"), "{out}");
+    assert!(out.contains("base-lr=0.0005 GPI") && out.contains("over 2 seeds"), "{out}");
     assert!(res.join("sweep-results.json").exists() && res.join("sweep-returns.png").exists());
     let o = sf_train(&[
         "reacher",
