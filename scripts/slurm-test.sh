@@ -127,8 +127,8 @@ done
 json=$tmp/merged/sweep-results.json
 [ "$(grep -c '"index":' "$json")" -eq 4 ] || { echo "slurm-test: $json does not hold 4 jobs" >&2; exit 1; }
 check '"unfinished": \[\]' "$json"
-check 'smoke-lr=0.001 .*over 2 seed(s)' "$tmp/results.txt"
-check 'smoke-lr=0.0003 .*over 2 seed(s)' "$tmp/results.txt"
+check 'smoke-lr=0.001 .*over 2 seeds' "$tmp/results.txt"
+check 'smoke-lr=0.0003 .*over 2 seeds' "$tmp/results.txt"
 [ -s "$tmp/merged/sweep-returns.png" ] || { echo "slurm-test: no sweep-returns.png" >&2; exit 1; }
 
 # 4. Resubmitting skips every finished job and submits nothing.
