@@ -72,6 +72,16 @@ where
     Ok(())
 }
 
+/// The name of the category whose slot `[i, i + 1)` has its centre at `x`, and nothing elsewhere:
+/// category charts put one tick label in the middle of each slot.
+fn category_label(categories: &[String], x: f64) -> String {
+    let i = x.floor() as usize;
+    match categories.get(i) {
+        Some(name) if (x - x.floor() - 0.5).abs() < 1e-6 => name.clone(),
+        _ => String::new(),
+    }
+}
+
 /// An axis label for `x` when the axis counts things: the integer, or nothing between integers.
 pub fn integer_label(x: f64) -> String {
     if (x - x.round()).abs() < 1e-9 {
@@ -193,14 +203,7 @@ pub fn grouped_bars(
         .configure_mesh()
         .disable_x_mesh()
         .x_labels(n * 2 + 1)
-        .x_label_formatter(&move |x| {
-            let i = x.floor() as usize;
-            if (x - x.floor() - 0.5).abs() < 1e-6 && i < cats.len() {
-                cats[i].clone()
-            } else {
-                String::new()
-            }
-        })
+        .x_label_formatter(&move |x| category_label(&cats, *x))
         .y_desc(y_label)
         .draw()?;
     let width = 0.8 / series.len().max(1) as f64;
@@ -278,14 +281,7 @@ pub fn dots_with_references(
         .configure_mesh()
         .disable_x_mesh()
         .x_labels(n * 2 + 1)
-        .x_label_formatter(&move |x| {
-            let i = x.floor() as usize;
-            if (x - x.floor() - 0.5).abs() < 1e-6 && i < cats.len() {
-                cats[i].clone()
-            } else {
-                String::new()
-            }
-        })
+        .x_label_formatter(&move |x| category_label(&cats, *x))
         .y_desc(y_label)
         .axis_desc_style(("sans-serif", 16))
         .draw()?;
