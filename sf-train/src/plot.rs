@@ -5,6 +5,7 @@
 
 use std::path::Path;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -70,6 +71,34 @@ where
         area.draw(&Text::new(label.clone(), (x + 26, y - 8), font.clone())).map_err(e)?;
     }
     Ok(())
+}
+
+/// The chart both category plots draw on: one slot `[i, i + 1)` per category on x, labelled at
+/// its centre, `y` on the y axis described by `y_label` (in a `desc_size`-point font where given,
+/// plotters' default otherwise).
+fn category_chart<'a, 'b>(
+    area: &'a DrawingArea<BitMapBackend<'b>, Shift>,
+    title: &str,
+    y_label: &str,
+    categories: &[String],
+    y: std::ops::Range<f64>,
+    desc_size: Option<u32>,
+) -> anyhow::Result<ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>> {
+    let n = categories.len();
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..n as f64, y)?;
+    let label = |x: &f64| category_label(categories, *x);
+    let mut mesh = chart.configure_mesh();
+    mesh.disable_x_mesh().x_labels(n * 2 + 1).x_label_formatter(&label).y_desc(y_label);
+    if let Some(size) = desc_size {
+        mesh.axis_desc_style(("sans-serif", size));
+    }
+    mesh.draw()?;
+    Ok(chart)
 }
 
 /// The name of the category whose slot `[i, i + 1)` has its centre at `x`, and nothing elsewhere:
@@ -191,21 +220,7 @@ pub fn grouped_bars(
         anyhow::bail!("nothing to plot for {}", path.display());
     }
     let pad = ((hi - lo) * 0.05).max(1e-9);
-    let n = categories.len();
-    let mut chart = ChartBuilder::on(&top)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..n as f64, (lo.min(0.0) - pad)..(hi + pad))?;
-    let cats = categories.to_vec();
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(n * 2 + 1)
-        .x_label_formatter(&move |x| category_label(&cats, *x))
-        .y_desc(y_label)
-        .draw()?;
+    let mut chart = category_chart(&top, title, y_label, categories, (lo.min(0.0) - pad)..(hi + pad), None)?;
     let width = 0.8 / series.len().max(1) as f64;
     let mut entries = Vec::new();
     for (si, s) in series.iter().enumerate() {
@@ -269,22 +284,8 @@ pub fn dots_with_references(
     root.fill(&WHITE)?;
     let (top, bottom) = root.split_vertically(height);
     let pad = ((hi - lo) * 0.06).max(0.5);
-    let n = categories.len();
-    let mut chart = ChartBuilder::on(&top)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..n as f64, (lo - pad).floor()..(hi + pad).ceil())?;
-    let cats = categories.to_vec();
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(n * 2 + 1)
-        .x_label_formatter(&move |x| category_label(&cats, *x))
-        .y_desc(y_label)
-        .axis_desc_style(("sans-serif", 16))
-        .draw()?;
+    let mut chart =
+        category_chart(&top, title, y_label, categories, (lo - pad).floor()..(hi + pad).ceil(), Some(16))?;
     let mut entries = Vec::new();
     for r in references {
         chart.draw_series(r.values.iter().enumerate().map(|(i, &y)| {
