@@ -17,50 +17,39 @@ pub fn check(path: &Path, flag: &str) -> anyhow::Result<()> {
     if path.is_dir() {
         anyhow::bail!("{flag} {shown}: is a directory; give a file name (e.g. {shown}/NAME)");
     }
-    let mut ancestor = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    loop {
-        if ancestor.as_os_str().is_empty() {
-            return Ok(()); // the current directory
-        }
-        match std::fs::metadata(&ancestor) {
-            Ok(m) if m.is_dir() => return Ok(()),
-            Ok(_) => anyhow::bail!(
-                "{flag} {shown}: {} is a file, not a directory, so {shown} cannot be created",
-                ancestor.display()
-            ),
-            Err(_) => match ancestor.parent() {
-                Some(p) => ancestor = p.to_path_buf(),
-                None => return Ok(()),
-            },
-        }
+    let parent = path.parent().unwrap_or(Path::new(""));
+    match nearest_existing_ancestor(parent) {
+        Some(a) if !a.is_dir() => anyhow::bail!(
+            "{flag} {shown}: {} is a file, not a directory, so {shown} cannot be created",
+            a.display()
+        ),
+        _ => Ok(()),
     }
 }
 
 /// Checks that `dir`, given as `flag`, can be an output directory: it is one, or it and its
 /// missing parents can be created (the nearest existing ancestor is a directory).
 pub fn check_dir(dir: &Path, flag: &str) -> anyhow::Result<()> {
-    let mut ancestor = dir.to_path_buf();
-    loop {
-        if ancestor.as_os_str().is_empty() {
-            return Ok(());
+    match nearest_existing_ancestor(dir) {
+        Some(a) if a.is_dir() => Ok(()),
+        Some(a) if a == dir => {
+            anyhow::bail!("{flag} {}: is a file; give a directory to write into", dir.display())
         }
-        match std::fs::metadata(&ancestor) {
-            Ok(m) if m.is_dir() => return Ok(()),
-            Ok(_) if ancestor == dir => {
-                anyhow::bail!("{flag} {}: is a file; give a directory to write into", dir.display())
-            }
-            Ok(_) => anyhow::bail!(
-                "{flag} {}: {} is a file, not a directory, so {} cannot be created",
-                dir.display(),
-                ancestor.display(),
-                dir.display()
-            ),
-            Err(_) => match ancestor.parent() {
-                Some(p) => ancestor = p.to_path_buf(),
-                None => return Ok(()),
-            },
-        }
+        Some(a) => anyhow::bail!(
+            "{flag} {}: {} is a file, not a directory, so {} cannot be created",
+            dir.display(),
+            a.display(),
+            dir.display()
+        ),
+        None => Ok(()),
     }
+}
+
+/// `start` or its nearest ancestor that exists, as it is on disk; `None` when none does within
+/// the path as given (a relative path whose first component is missing: the current directory
+/// is its parent, and that is a directory).
+fn nearest_existing_ancestor(start: &Path) -> Option<&Path> {
+    start.ancestors().take_while(|a| !a.as_os_str().is_empty()).find(|a| std::fs::metadata(a).is_ok())
 }
 
 /// [`check`] on each `(flag, path)`, and no two naming the same file.
