@@ -7,21 +7,32 @@
 //!
 //! The first byte picks the model: the shipped reacher MLP, the shipped tabular seed example,
 //! or one generated from the rest of the input (any dims up to capacity, any weights,
-//! multipliers, shifts, biases and zero points in their documented ranges).
+//! multipliers, shifts, biases and zero points in their documented ranges): an MLP, a tabular
+//! model or a continuous one, whose decisions are checked against the box maxima of the
+//! coefficients it reports.
 #![no_main]
 
 use arbitrary::Unstructured;
 use libfuzzer_sys::fuzz_target;
 use sf_infer::capacity::{MAX_FEATURES, MAX_INPUTS};
 use sf_infer::Model;
-use sf_infer_fuzz::{arbitrary_mlp, arbitrary_tabular, check_model, pick, REACHER, SEED_EXAMPLE};
+use sf_infer_fuzz::{
+    arbitrary_continuous, arbitrary_mlp, arbitrary_tabular, check_model, pick, REACHER, SEED_EXAMPLE,
+};
 
 fn run(u: &mut Unstructured<'_>) -> arbitrary::Result<()> {
     let generated;
-    let blob: &[u8] = match u.int_in_range(0u8..=3)? {
+    let blob: &[u8] = match u.int_in_range(0u8..=4)? {
         0 => REACHER,
         1 => SEED_EXAMPLE,
         2 => match arbitrary_mlp(u)? {
+            Some(b) => {
+                generated = b;
+                &generated
+            }
+            None => return Ok(()),
+        },
+        3 => match arbitrary_continuous(u)? {
             Some(b) => {
                 generated = b;
                 &generated

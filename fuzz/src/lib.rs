@@ -13,7 +13,9 @@ use sf_infer::capacity::{
 use sf_infer::fixed::{BIAS_LIMIT, MAX_FRAC_BITS, MULTIPLIER_MIN, SHIFT_MAX, SHIFT_MIN};
 use sf_infer::fold::EXP_MIN;
 use sf_infer::mlp::{HeadBits, InputQuant, TrunkLayout};
-use sf_infer::writer::{write_mlp, write_tabular, DenseSpec, HiddenSpec, MlpSpec, TabularSpec};
+use sf_infer::writer::{
+    write_continuous, write_mlp, write_tabular, DenseSpec, HiddenSpec, MlpSpec, TabularSpec,
+};
 use sf_infer::{Decision, Error, FoldedTask, Input, Model, Scratch};
 
 /// The shipped models, for targets that fuzz the inputs of a real network.
@@ -67,8 +69,18 @@ fn dense(u: &mut Unstructured<'_>, rows: usize, cols: usize, bits: HeadBits) -> 
 
 /// A valid MLP blob from fuzz bytes, or `None` when the dims are over the cost budget.
 pub fn arbitrary_mlp(u: &mut Unstructured<'_>) -> Result<Option<Vec<u8>>> {
+    arbitrary_mlp_of(u, false)
+}
+
+/// A valid continuous blob (the quadratic action basis: 6 head rows per feature, int8 heads)
+/// from fuzz bytes, or `None` when it is over the cost budget.
+pub fn arbitrary_continuous(u: &mut Unstructured<'_>) -> Result<Option<Vec<u8>>> {
+    arbitrary_mlp_of(u, true)
+}
+
+fn arbitrary_mlp_of(u: &mut Unstructured<'_>, continuous: bool) -> Result<Option<Vec<u8>>> {
     let policies = dim(u, MAX_POLICIES)?;
-    let actions = dim(u, MAX_ACTIONS)?;
+    let actions = if continuous { sf_infer::action_box::COEFFICIENTS } else { dim(u, MAX_ACTIONS)? };
     let features = dim(u, MAX_FEATURES)?;
     let inputs = dim(u, MAX_INPUTS)?;
     let layout = if u.arbitrary()? { TrunkLayout::PerPolicy } else { TrunkLayout::Shared };
@@ -110,8 +122,11 @@ pub fn arbitrary_mlp(u: &mut Unstructured<'_>) -> Result<Option<Vec<u8>>> {
         all_trunks.push(trunk);
     }
     // int16 heads where the format allows them (at most MAX_WIDE_HEAD_INPUTS inputs).
-    let head_bits =
-        if h <= MAX_WIDE_HEAD_INPUTS && u.arbitrary()? { HeadBits::Sixteen } else { HeadBits::Eight };
+    let head_bits = if !continuous && h <= MAX_WIDE_HEAD_INPUTS && u.arbitrary()? {
+        HeadBits::Sixteen
+    } else {
+        HeadBits::Eight
+    };
     let mut heads = Vec::new();
     for _ in 0..policies {
         heads.push(dense(u, actions * features, h, head_bits)?);
@@ -131,7 +146,12 @@ pub fn arbitrary_mlp(u: &mut Unstructured<'_>) -> Result<Option<Vec<u8>>> {
     };
     // Every field is in its documented range, so the writer (which parses its own output) must
     // accept it: a rejection here is a parser bug.
-    Ok(Some(write_mlp(&spec).unwrap_or_else(|e| panic!("valid MLP spec rejected: {e:?}"))))
+    let blob = if continuous {
+        write_continuous(&spec, sf_infer::continuous::ActionBasis::Quadratic2)
+    } else {
+        write_mlp(&spec)
+    };
+    Ok(Some(blob.unwrap_or_else(|e| panic!("valid MLP spec rejected: {e:?}"))))
 }
 
 /// A valid tabular blob from fuzz bytes, or `None` when it is over the cost budget.
@@ -182,9 +202,65 @@ fn expected_decision(q: &[Vec<i64>]) -> Decision {
     best.unwrap()
 }
 
+/// The continuous kind's calls: each decision is the GPI over the policies' box maxima of the
+/// coefficients that `q_values` reports (same tie-break), inside the box, with a certificate
+/// of at least 0; discrete calls are refused.
+fn check_continuous(model: &Model<'_>, w: &[i16], obs: &[i16], state: u32) {
+    use sf_infer::action_box::{maximize, COEFFICIENTS, FINE_BITS, ONE};
+    let (p, d) = (model.policies(), model.features());
+    let w = fit(w, d);
+    let task = model.task(&w).expect("a task of length d");
+    let obs = fit(obs, model.observation_len().expect("a continuous model takes observations"));
+    let input = Input::Observation(&obs);
+    let mut scratch = Scratch::<MAX_WIDTH>::new();
+    assert_eq!(model.gpi(input, &task, &mut scratch), Err(Error::ActionSpaceMismatch));
+    assert_eq!(model.decide_continuous(Input::State(state), &task, &mut scratch), Err(Error::WrongInputKind));
+    let mut folded: Box<AnyFold> = Box::new(AnyFold::new());
+    model.fold_task(&task, &mut *folded).expect("fold_task into a buffer of capacity size");
+    for use_fold in [false, true] {
+        let decision = if use_fold {
+            model.decide_continuous_folded(input, &*folded, &mut scratch)
+        } else {
+            model.decide_continuous(input, &task, &mut scratch)
+        };
+        let mut expected: Result<Option<(usize, sf_infer::action_box::BoxMax)>, Error> = Ok(None);
+        let mut upper = i128::MIN;
+        for j in 0..p {
+            let mut c = [0i64; COEFFICIENTS];
+            if use_fold {
+                model.q_values_folded(j, input, &*folded, &mut scratch, &mut c).expect("coefficients");
+            } else {
+                model.q_values(j, input, &task, &mut scratch, &mut c).expect("coefficients");
+            }
+            match (maximize(&c), &mut expected) {
+                (Ok(m), Ok(best)) => {
+                    upper = upper.max(m.upper);
+                    if best.is_none_or(|(_, b)| m.value > b.value) {
+                        *best = Some((j, m));
+                    }
+                }
+                (Err(e), Ok(_)) => expected = Err(e),
+                _ => {}
+            }
+        }
+        match (decision, expected) {
+            (Ok(dec), Ok(Some((j, m)))) => {
+                assert_eq!((usize::from(dec.policy), dec.action), (j, m.action));
+                assert!(dec.action.iter().all(|&a| (-ONE..=ONE).contains(&i32::from(a))));
+                assert!(dec.eps_argmax >= 0 && i128::from(dec.eps_argmax) << FINE_BITS >= upper - m.value);
+            }
+            (Err(e), Err(want)) => assert_eq!(e, want),
+            (got, want) => panic!("decision {got:?} against the coefficients' {want:?}"),
+        }
+    }
+}
+
 /// Runs every `Model` call on a valid model with fuzzed weights `w`, observation `obs` and
 /// state `state` (each fitted to the model), and checks the answers against each other.
 pub fn check_model(model: &Model<'_>, w: &[i16], obs: &[i16], state: u32) {
+    if let Model::Continuous(_) = model {
+        return check_continuous(model, w, obs, state);
+    }
     let (p, a, d) = (model.policies(), model.actions(), model.features());
     assert!(
         (1..=MAX_POLICIES).contains(&p) && (1..=MAX_ACTIONS).contains(&a) && (1..=MAX_FEATURES).contains(&d)
@@ -233,6 +309,7 @@ pub fn check_model(model: &Model<'_>, w: &[i16], obs: &[i16], state: u32) {
             }
             (Input::Observation(&obs_fit), Input::State(state))
         }
+        Model::Continuous(_) => unreachable!("check_continuous takes continuous models"),
     };
     let mut scratch = Scratch::<MAX_WIDTH>::new();
     assert_eq!(model.gpi(wrong, &task, &mut scratch), Err(Error::WrongInputKind));
@@ -277,6 +354,7 @@ pub fn check_model(model: &Model<'_>, w: &[i16], obs: &[i16], state: u32) {
         // The universal kind's fold is the MLP's head fold (checked by tests/universal.rs
         // against the one-policy MLP on [obs; z] bit for bit); here only the API contract.
         Model::Universal(_) => {}
+        Model::Continuous(_) => unreachable!("check_continuous takes continuous models"),
         Model::Mlp(m) => {
             if p * m.macs_per_decision() <= PSI_CHECK_BUDGET {
                 check_fold_bound(m, &obs_fit, &w, &q, &qf, &folded);

@@ -6,7 +6,7 @@
 //! |---|---|---|
 //! | 0 | 4 | magic `b"SFB1"` |
 //! | 4 | 2 | format version, `u16` (this crate reads [`FORMAT_VERSION`]) |
-//! | 6 | 1 | model kind: 0 = tabular int16, 1 = int8 MLP, 2 = MLP with int16 heads, 3 = universal |
+//! | 6 | 1 | model kind: 0 = tabular int16, 1 = int8 MLP, 2 = MLP with int16 heads, 3 = universal, 4 = continuous |
 //! | 7 | 1 | reserved, must be 0 |
 //! | 8 | 4 | total blob length in bytes, `u32`, CRC included |
 //! | 12 | n − 16 | body: postcard-encoded metadata of the model kind, arrays borrowed in place |
@@ -43,6 +43,10 @@ pub enum ModelKind {
     /// stored apart, one int8 ψ head, and the training task vectors as fixed GPI candidates
     /// (module `universal`, feature `universal`).
     Universal,
+    /// An int8 MLP over a continuous action box: its head gives, per policy, the coefficients
+    /// of ψ in an action basis, so a folded task gives a polynomial in the action whose box
+    /// maximum is found exactly (module `continuous`, feature `continuous`).
+    Continuous,
 }
 
 impl ModelKind {
@@ -53,6 +57,7 @@ impl ModelKind {
             ModelKind::Mlp => 1,
             ModelKind::Mlp16 => 2,
             ModelKind::Universal => 3,
+            ModelKind::Continuous => 4,
         }
     }
 
@@ -63,6 +68,7 @@ impl ModelKind {
             1 => Ok(ModelKind::Mlp),
             2 => Ok(ModelKind::Mlp16),
             3 => Ok(ModelKind::Universal),
+            4 => Ok(ModelKind::Continuous),
             other => Err(Error::UnknownModelKind(other)),
         }
     }

@@ -205,10 +205,27 @@ pub enum Error {
     /// (65 536) states. Refused by slot validation ([`crate::partition::check_fits`]); the
     /// blob itself stays valid for host use, which addresses states as `u32`.
     TooManyStatesForTheWire,
+
+    // ---- The continuous model kind (see [`crate::continuous`]; added after the codes 1–47) ----
+    /// A coefficient of a policy's quadratic in the action reached `2^47` Q-LSBs, past the
+    /// range in which the greedy step over the action box is exact in `i128`
+    /// ([`crate::action_box::MAX_COEFFICIENT`]). A quantized head never comes close.
+    CoefficientOutOfRange,
+    /// A continuous model (kind 4) reached a build without its decision code: sf-infer's
+    /// feature `continuous` is off. Build the firmware with its feature `continuous`.
+    ContinuousUnsupported,
+    /// A discrete-action call (`gpi`, `q_values`) on a continuous model, or a continuous-action
+    /// call on a discrete one: the two kinds decide through different calls.
+    ActionSpaceMismatch,
+    /// A continuous blob names an action basis this build does not know.
+    UnknownActionBasis(u8),
+    /// A continuous blob's head rows per policy do not match its action basis (6 per feature
+    /// for the quadratic basis).
+    BasisMismatch,
 }
 
 /// The stable wire code of every variant, in [`Error::code`] order (index = code − 1).
-const CODE_NAMES: [&str; 47] = [
+const CODE_NAMES: [&str; 52] = [
     "Truncated",
     "TrailingBytes",
     "BadMagic",
@@ -256,6 +273,11 @@ const CODE_NAMES: [&str; 47] = [
     "UpdateUnsupported",
     "UniversalUnsupported",
     "TooManyStatesForTheWire",
+    "CoefficientOutOfRange",
+    "ContinuousUnsupported",
+    "ActionSpaceMismatch",
+    "UnknownActionBasis",
+    "BasisMismatch",
 ];
 
 impl Error {
@@ -310,6 +332,11 @@ impl Error {
             Error::UpdateUnsupported => 45,
             Error::UniversalUnsupported => 46,
             Error::TooManyStatesForTheWire => 47,
+            Error::CoefficientOutOfRange => 48,
+            Error::ContinuousUnsupported => 49,
+            Error::ActionSpaceMismatch => 50,
+            Error::UnknownActionBasis(_) => 51,
+            Error::BasisMismatch => 52,
         }
     }
 
@@ -384,6 +411,19 @@ impl fmt::Display for Error {
                 "a tabular model served over the link takes at most {} states (the u16 state of `Observe`)",
                 crate::partition::MAX_WIRE_STATES
             ),
+            Error::CoefficientOutOfRange => {
+                f.write_str("a coefficient of the action quadratic is at or past 2^47 Q-LSBs")
+            }
+            Error::ContinuousUnsupported => {
+                f.write_str("this build has no continuous model kind (feature `continuous` is off)")
+            }
+            Error::ActionSpaceMismatch => {
+                f.write_str("the call's action space (discrete or continuous) does not match the model's")
+            }
+            Error::UnknownActionBasis(b) => write!(f, "unknown action basis {b}"),
+            Error::BasisMismatch => {
+                f.write_str("the head's rows per policy do not match the action basis (6 for the quadratic)")
+            }
         }
     }
 }
@@ -401,7 +441,25 @@ mod tests {
     fn too_many_states_for_the_wire_is_code_47() {
         assert_eq!(Error::TooManyStatesForTheWire.code(), 47);
         assert_eq!(Error::code_name(47), "TooManyStatesForTheWire");
-        assert_eq!(Error::code_name(48), "unknown");
-        assert_eq!(CODE_NAMES.len(), 47);
+        assert_eq!(Error::code_name(53), "unknown");
+    }
+
+    /// The continuous kind's variants take the codes after 47, in order.
+    #[test]
+    fn the_continuous_variants_are_codes_48_to_52() {
+        let all = [
+            Error::CoefficientOutOfRange,
+            Error::ContinuousUnsupported,
+            Error::ActionSpaceMismatch,
+            Error::UnknownActionBasis(7),
+            Error::BasisMismatch,
+        ];
+        for (e, code) in all.iter().zip(48u8..) {
+            assert_eq!(e.code(), code);
+        }
+        assert_eq!(Error::code_name(48), "CoefficientOutOfRange");
+        assert_eq!(Error::code_name(50), "ActionSpaceMismatch");
+        assert_eq!(Error::code_name(52), "BasisMismatch");
+        assert_eq!(CODE_NAMES.len(), 52);
     }
 }

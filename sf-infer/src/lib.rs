@@ -101,8 +101,14 @@
 #[cfg(feature = "std")]
 extern crate std;
 
+#[cfg(feature = "continuous")]
+#[cfg_attr(docsrs, doc(cfg(feature = "continuous")))]
+pub mod action_box;
 pub mod blob;
 pub mod capacity;
+#[cfg(feature = "continuous")]
+#[cfg_attr(docsrs, doc(cfg(feature = "continuous")))]
+pub mod continuous;
 mod dense;
 pub mod error;
 pub mod fixed;

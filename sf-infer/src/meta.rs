@@ -95,3 +95,15 @@ pub(crate) struct MlpMeta<'a> {
     /// One head per policy, rows ordered action-major: row `a·d + k` is ψ_k(s, a).
     pub head: DenseMeta<'a>,
 }
+
+#[cfg(feature = "continuous")]
+/// Body of a continuous blob ([`crate::continuous`]): an MLP whose head rows per policy are
+/// the coefficients of an action basis instead of one row block per discrete action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub(crate) struct ContinuousMeta<'a> {
+    /// 0 = the quadratic basis over `[−1, 1]²` (`crate::continuous::ActionBasis`).
+    pub basis: u8,
+    /// The MLP; its `actions` field counts the basis functions.
+    #[serde(borrow)]
+    pub mlp: MlpMeta<'a>,
+}

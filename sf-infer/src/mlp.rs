@@ -481,23 +481,43 @@ impl<'a> MlpModel<'a> {
         task: &Task,
         scratch: &mut Scratch<W>,
     ) -> Result<Decision> {
-        let w = self.task_weights(task)?;
         let mut best = Best::new();
+        self.for_each_q(obs, task, scratch, |policy, action, q| best.offer(policy as u8, action as u8, q))?;
+        best.get().ok_or(Error::ZeroDimension(Dim::Policies))
+    }
+
+    /// Calls `f(policy, action, Q)` for every head row, policies ascending and actions
+    /// ascending within each, running each trunk once: the one walk that GPI and the
+    /// continuous kind's greedy step share.
+    pub(crate) fn for_each_q<const W: usize>(
+        &self,
+        obs: &[i16],
+        task: &Task,
+        scratch: &mut Scratch<W>,
+        mut f: impl FnMut(usize, usize, i64),
+    ) -> Result<()> {
+        let w = self.task_weights(task)?;
+        let mut heads = |policy: usize, xt: &[i16]| -> Result<()> {
+            for action in 0..self.actions {
+                f(policy, action, self.head_rows(policy, action)?.psi_dot_w(xt, w));
+            }
+            Ok(())
+        };
         match self.layout {
             TrunkLayout::Shared => {
                 let xt = self.trunk_forward(0, obs, scratch)?;
                 for policy in 0..self.policies {
-                    self.offer_heads(policy, xt, w, &mut best)?;
+                    heads(policy, xt)?;
                 }
             }
             TrunkLayout::PerPolicy => {
                 for policy in 0..self.policies {
                     let xt = self.trunk_forward(policy, obs, scratch)?;
-                    self.offer_heads(policy, xt, w, &mut best)?;
+                    heads(policy, xt)?;
                 }
             }
         }
-        best.get().ok_or(Error::ZeroDimension(Dim::Policies))
+        Ok(())
     }
 
     /// Folds `task` into `out` (see [`crate::fold`]). Length and capacity are checked before
@@ -547,16 +567,30 @@ impl<'a> MlpModel<'a> {
         folded: &FoldedTask<V, R>,
         scratch: &mut Scratch<W>,
     ) -> Result<Decision> {
+        let mut best = Best::new();
+        self.for_each_q_folded(obs, folded, scratch, |policy, action, q| {
+            best.offer(policy as u8, action as u8, q)
+        })?;
+        best.get().ok_or(Error::ZeroDimension(Dim::Policies))
+    }
+
+    /// [`MlpModel::for_each_q`] from a folded task.
+    pub(crate) fn for_each_q_folded<const W: usize, const V: usize, const R: usize>(
+        &self,
+        obs: &[i16],
+        folded: &FoldedTask<V, R>,
+        scratch: &mut Scratch<W>,
+        mut f: impl FnMut(usize, usize, i64),
+    ) -> Result<()> {
         let (rows, cols) = (self.policies * self.actions, self.head_inputs());
         // Reject an empty or foreign buffer before running the trunk.
         folded.check(rows, cols)?;
-        let mut best = Best::new();
         // Row r = policy·A + action, walked with counters: no division, which the link-time
         // no-panic proof could not show to be by a non-zero A.
         let mut offer = |first_policy: usize, n_rows: usize, xt: &[i16]| -> Result<()> {
             let (mut policy, mut action) = (first_policy, 0usize);
             folded.for_each_q(first_policy * self.actions, n_rows, rows, cols, xt, |_, q| {
-                best.offer(policy as u8, action as u8, q);
+                f(policy, action, q);
                 action += 1;
                 if action == self.actions {
                     action = 0;
@@ -567,24 +601,16 @@ impl<'a> MlpModel<'a> {
         match self.layout {
             TrunkLayout::Shared => {
                 let xt = self.trunk_forward(0, obs, scratch)?;
-                offer(0, rows, xt)?;
+                offer(0, rows, xt)
             }
             TrunkLayout::PerPolicy => {
                 for policy in 0..self.policies {
                     let xt = self.trunk_forward(policy, obs, scratch)?;
                     offer(policy, self.actions, xt)?;
                 }
+                Ok(())
             }
         }
-        best.get().ok_or(Error::ZeroDimension(Dim::Policies))
-    }
-
-    fn offer_heads(&self, policy: usize, xt: &[i16], w: &[i16], best: &mut Best) -> Result<()> {
-        for action in 0..self.actions {
-            let q = self.head_rows(policy, action)?.psi_dot_w(xt, w);
-            best.offer(policy as u8, action as u8, q);
-        }
-        Ok(())
     }
 }
 

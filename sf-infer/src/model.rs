@@ -1,6 +1,8 @@
 //! The model: either kind behind one API, parsed once from a blob.
 
 use crate::blob::{BlobView, ModelKind};
+#[cfg(feature = "continuous")]
+use crate::continuous::{ContinuousDecision, ContinuousModel};
 use crate::error::{Error, Result};
 use crate::fold::FoldedTask;
 use crate::gpi::Decision;
@@ -36,6 +38,10 @@ pub enum Model<'a> {
     #[cfg(feature = "universal")]
     #[cfg_attr(docsrs, doc(cfg(feature = "universal")))]
     Universal(UniversalModel<'a>),
+    /// SFs over a continuous action box, with an exact greedy step ([`crate::continuous`]).
+    #[cfg(feature = "continuous")]
+    #[cfg_attr(docsrs, doc(cfg(feature = "continuous")))]
+    Continuous(ContinuousModel<'a>),
 }
 
 impl<'a> Model<'a> {
@@ -58,6 +64,10 @@ impl<'a> Model<'a> {
             ModelKind::Universal => UniversalModel::parse(view.body()).map(Model::Universal),
             #[cfg(not(feature = "universal"))]
             ModelKind::Universal => Err(Error::UniversalUnsupported),
+            #[cfg(feature = "continuous")]
+            ModelKind::Continuous => ContinuousModel::parse(view.body()).map(Model::Continuous),
+            #[cfg(not(feature = "continuous"))]
+            ModelKind::Continuous => Err(Error::ContinuousUnsupported),
         }
     }
 
@@ -68,6 +78,8 @@ impl<'a> Model<'a> {
             Model::Mlp(m) => m.kind(),
             #[cfg(feature = "universal")]
             Model::Universal(_) => ModelKind::Universal,
+            #[cfg(feature = "continuous")]
+            Model::Continuous(_) => ModelKind::Continuous,
         }
     }
 
@@ -79,6 +91,8 @@ impl<'a> Model<'a> {
             Model::Mlp(m) => m.policies(),
             #[cfg(feature = "universal")]
             Model::Universal(m) => m.candidates(),
+            #[cfg(feature = "continuous")]
+            Model::Continuous(m) => m.mlp().policies(),
         }
     }
 
@@ -89,6 +103,8 @@ impl<'a> Model<'a> {
             Model::Mlp(m) => m.actions(),
             #[cfg(feature = "universal")]
             Model::Universal(m) => m.actions(),
+            #[cfg(feature = "continuous")]
+            Model::Continuous(m) => m.mlp().actions(),
         }
     }
 
@@ -99,6 +115,8 @@ impl<'a> Model<'a> {
             Model::Mlp(m) => m.features(),
             #[cfg(feature = "universal")]
             Model::Universal(m) => m.features(),
+            #[cfg(feature = "continuous")]
+            Model::Continuous(m) => m.mlp().features(),
         }
     }
 
@@ -109,6 +127,8 @@ impl<'a> Model<'a> {
             Model::Mlp(m) => m.psi_frac_bits(),
             #[cfg(feature = "universal")]
             Model::Universal(m) => m.mlp().psi_frac_bits(),
+            #[cfg(feature = "continuous")]
+            Model::Continuous(m) => m.mlp().psi_frac_bits(),
         }
     }
 
@@ -119,6 +139,8 @@ impl<'a> Model<'a> {
             Model::Mlp(m) => m.w_frac_bits(),
             #[cfg(feature = "universal")]
             Model::Universal(m) => m.mlp().w_frac_bits(),
+            #[cfg(feature = "continuous")]
+            Model::Continuous(m) => m.mlp().w_frac_bits(),
         }
     }
 
@@ -134,6 +156,8 @@ impl<'a> Model<'a> {
             Model::Mlp(m) => Some(m.obs_frac_bits()),
             #[cfg(feature = "universal")]
             Model::Universal(m) => Some(m.mlp().obs_frac_bits()),
+            #[cfg(feature = "continuous")]
+            Model::Continuous(m) => Some(m.mlp().obs_frac_bits()),
         }
     }
 
@@ -145,6 +169,8 @@ impl<'a> Model<'a> {
             Model::Mlp(m) => Some(m.inputs()),
             #[cfg(feature = "universal")]
             Model::Universal(m) => Some(m.inputs()),
+            #[cfg(feature = "continuous")]
+            Model::Continuous(m) => Some(m.mlp().inputs()),
         }
     }
 
@@ -157,6 +183,8 @@ impl<'a> Model<'a> {
             Model::Mlp(m) => m.scratch_width(),
             #[cfg(feature = "universal")]
             Model::Universal(m) => m.mlp().scratch_width(),
+            #[cfg(feature = "continuous")]
+            Model::Continuous(m) => m.mlp().scratch_width(),
         }
     }
 
@@ -167,6 +195,8 @@ impl<'a> Model<'a> {
             Model::Mlp(m) => m.macs_per_decision(),
             #[cfg(feature = "universal")]
             Model::Universal(m) => m.macs_per_decision(),
+            #[cfg(feature = "continuous")]
+            Model::Continuous(m) => m.mlp().macs_per_decision(),
         }
     }
 
@@ -178,6 +208,8 @@ impl<'a> Model<'a> {
             Model::Mlp(m) => m.macs_per_decision_folded(),
             #[cfg(feature = "universal")]
             Model::Universal(m) => m.macs_per_decision_folded(),
+            #[cfg(feature = "continuous")]
+            Model::Continuous(m) => m.mlp().macs_per_decision_folded(),
         }
     }
 
@@ -189,6 +221,8 @@ impl<'a> Model<'a> {
             Model::Mlp(m) => m.folded_len(),
             #[cfg(feature = "universal")]
             Model::Universal(m) => m.folded_len(),
+            #[cfg(feature = "continuous")]
+            Model::Continuous(m) => m.mlp().folded_len(),
         }
     }
 
@@ -214,6 +248,8 @@ impl<'a> Model<'a> {
             Model::Mlp(m) => m.fold(task, out),
             #[cfg(feature = "universal")]
             Model::Universal(m) => m.fold(task, out),
+            #[cfg(feature = "continuous")]
+            Model::Continuous(m) => m.fold(task, out),
         }
     }
 
@@ -232,6 +268,10 @@ impl<'a> Model<'a> {
             #[cfg(feature = "universal")]
             (Model::Universal(m), Input::Observation(obs)) => {
                 m.q_values_folded(policy, obs, folded, scratch, out)
+            }
+            #[cfg(feature = "continuous")]
+            (Model::Continuous(m), Input::Observation(obs)) => {
+                m.coefficients_folded(policy, obs, folded, scratch, out)
             }
             _ => Err(Error::WrongInputKind),
         }
@@ -253,6 +293,8 @@ impl<'a> Model<'a> {
             (Model::Mlp(m), Input::Observation(obs)) => m.gpi_folded(obs, folded, scratch),
             #[cfg(feature = "universal")]
             (Model::Universal(m), Input::Observation(obs)) => m.gpi_folded(obs, folded, scratch),
+            #[cfg(feature = "continuous")]
+            (Model::Continuous(_), _) => Err(Error::ActionSpaceMismatch),
             _ => Err(Error::WrongInputKind),
         }
     }
@@ -280,6 +322,10 @@ impl<'a> Model<'a> {
             (Model::Mlp(m), Input::Observation(obs)) => m.q_values(policy, obs, task, scratch, out),
             #[cfg(feature = "universal")]
             (Model::Universal(m), Input::Observation(obs)) => m.q_values(policy, obs, task, scratch, out),
+            #[cfg(feature = "continuous")]
+            (Model::Continuous(m), Input::Observation(obs)) => {
+                m.coefficients(policy, obs, task, scratch, out)
+            }
             _ => Err(Error::WrongInputKind),
         }
     }
@@ -299,7 +345,46 @@ impl<'a> Model<'a> {
             (Model::Mlp(m), Input::Observation(obs)) => m.gpi(obs, task, scratch),
             #[cfg(feature = "universal")]
             (Model::Universal(m), Input::Observation(obs)) => m.gpi(obs, task, scratch),
+            #[cfg(feature = "continuous")]
+            (Model::Continuous(_), _) => Err(Error::ActionSpaceMismatch),
             _ => Err(Error::WrongInputKind),
+        }
+    }
+
+    /// The continuous greedy step with GPI: the action in the box that maximizes
+    /// `max_j ψ_j(input, a)ᵀ w`, its policy, its Q and its certificate ([`crate::continuous`]).
+    ///
+    /// Errors: [`Error::ActionSpaceMismatch`] for a discrete model, [`Error::WrongInputKind`]
+    /// for a state index, and the errors of [`Model::gpi`].
+    #[cfg(feature = "continuous")]
+    #[cfg_attr(docsrs, doc(cfg(feature = "continuous")))]
+    pub fn decide_continuous<const W: usize>(
+        &self,
+        input: Input<'_>,
+        task: &Task,
+        scratch: &mut Scratch<W>,
+    ) -> Result<ContinuousDecision> {
+        match (self, input) {
+            (Model::Continuous(m), Input::Observation(obs)) => m.decide(obs, task, scratch),
+            (Model::Continuous(_), Input::State(_)) => Err(Error::WrongInputKind),
+            _ => Err(Error::ActionSpaceMismatch),
+        }
+    }
+
+    /// [`Model::decide_continuous`] from a folded task: the same decision except where two
+    /// candidates lie within the fold's rounding bound; same tie-break.
+    #[cfg(feature = "continuous")]
+    #[cfg_attr(docsrs, doc(cfg(feature = "continuous")))]
+    pub fn decide_continuous_folded<const W: usize, const V: usize, const R: usize>(
+        &self,
+        input: Input<'_>,
+        folded: &FoldedTask<V, R>,
+        scratch: &mut Scratch<W>,
+    ) -> Result<ContinuousDecision> {
+        match (self, input) {
+            (Model::Continuous(m), Input::Observation(obs)) => m.decide_folded(obs, folded, scratch),
+            (Model::Continuous(_), Input::State(_)) => Err(Error::WrongInputKind),
+            _ => Err(Error::ActionSpaceMismatch),
         }
     }
 }

@@ -8,9 +8,10 @@ use std::vec;
 use std::vec::Vec;
 
 use crate::blob::{ModelKind, CRC32, CRC_LEN, FORMAT_VERSION, HEADER_LEN, MAGIC};
+use crate::continuous::ActionBasis;
 use crate::error::{Error, Result};
 use crate::kernel::kernel_index;
-use crate::meta::{DenseMeta, MlpMeta, TabularMeta, UniversalMeta};
+use crate::meta::{ContinuousMeta, DenseMeta, MlpMeta, TabularMeta, UniversalMeta};
 use crate::mlp::{HeadBits, InputQuant, TrunkLayout};
 use crate::model::Model;
 
@@ -277,6 +278,22 @@ pub fn write_mlp(spec: &MlpSpec) -> Result<Vec<u8>> {
     validated(encode_mlp(spec)?)
 }
 
+/// Serializes a continuous model ([`crate::continuous`]) to a blob, and checks that the blob
+/// parses: `spec` is an MLP whose `actions` are the rows of the action basis, 6 for
+/// [`ActionBasis::Quadratic2`] (row `k·d + f` is coefficient k of ψ_f).
+pub fn write_continuous(spec: &MlpSpec, basis: ActionBasis) -> Result<Vec<u8>> {
+    validated(encode_continuous(spec, basis)?)
+}
+
+/// Serializes a continuous model **without** validating it: for tests of the rejection paths.
+/// Use [`write_continuous`] otherwise.
+pub fn encode_continuous(spec: &MlpSpec, basis: ActionBasis) -> Result<Vec<u8>> {
+    let body = mlp_body(spec, |mlp| {
+        postcard::to_stdvec(&ContinuousMeta { basis: basis.code(), mlp }).map_err(|_| Error::Encode)
+    })?;
+    frame(ModelKind::Continuous, &body)
+}
+
 /// Serializes a universal model to a blob, and checks that the blob parses.
 pub fn write_universal(spec: &UniversalSpec) -> Result<Vec<u8>> {
     validated(encode_universal(spec)?)
@@ -354,6 +371,12 @@ pub fn encode_tabular(spec: &TabularSpec) -> Result<Vec<u8>> {
 /// Serializes a quantized MLP **without** validating it: for tests of the rejection paths and
 /// for fuzz corpora. Use [`write_mlp`] otherwise.
 pub fn encode_mlp(spec: &MlpSpec) -> Result<Vec<u8>> {
+    let body = mlp_body(spec, |meta| postcard::to_stdvec(&meta).map_err(|_| Error::Encode))?;
+    frame(spec.head_bits.kind(), &body)
+}
+
+/// Builds the [`MlpMeta`] of `spec` (borrowing arrays built here) and hands it to `encode`.
+fn mlp_body<T>(spec: &MlpSpec, encode: impl FnOnce(MlpMeta<'_>) -> Result<T>) -> Result<T> {
     let widths: Vec<u8> = match spec.trunks.first() {
         Some(t) => t
             .iter()
@@ -388,6 +411,5 @@ pub fn encode_mlp(spec: &MlpSpec) -> Result<Vec<u8>> {
         trunk: trunk.meta(),
         head: head.meta(),
     };
-    let body = postcard::to_stdvec(&meta).map_err(|_| Error::Encode)?;
-    frame(spec.head_bits.kind(), &body)
+    encode(meta)
 }

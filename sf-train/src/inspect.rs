@@ -128,6 +128,22 @@ fn fill(bytes: &[u8], r: &mut FileReport) {
                     .collect::<Vec<_>>()),
             );
         }
+        Model::Continuous(c) => {
+            mlp_fields(c.mlp(), &mut dims, &mut quant);
+            // The head's rows per policy are basis coefficients, not actions.
+            dims["actions"] = Value::Null;
+            dims["action_dims"] = json!(c.basis().action_dims());
+            dims["basis"] = json!(format!("{:?}", c.basis()).to_lowercase());
+            dims["basis_functions"] = json!(c.basis().functions());
+            d.insert(
+                "greedy_step".into(),
+                json!({
+                    "candidates_max": c.greedy_candidates(),
+                    "per_policy": "4 corners, 4 edge vertices, 1 critical point of a quadratic over [-1, 1]^2",
+                    "action_frac_bits": sf_infer::action_box::ACTION_FRAC_BITS,
+                }),
+            );
+        }
     }
     let (v, rows) = model.folded_len();
     let scratch = scratch_bytes(model.scratch_width());
@@ -224,6 +240,16 @@ pub fn render(r: &FileReport) -> String {
                 get(x, "features")
             );
         }
+        if x.get("basis").is_some() {
+            t = format!(
+                "{} policies × {} features over the action box [-1, 1]^{}, ψ in the {} basis ({} functions)",
+                get(x, "policies"),
+                get(x, "features"),
+                get(x, "action_dims"),
+                x.get("basis").and_then(Value::as_str).unwrap_or("?"),
+                get(x, "basis_functions")
+            );
+        }
         if x.get("states").is_some() {
             t += &format!(", {} states", get(x, "states"));
         }
@@ -276,6 +302,16 @@ pub fn render(r: &FileReport) -> String {
     }
     if let Some(m) = d.get("macs_per_decision") {
         line("MACs/decision", format!("{} unfolded, {} folded", get(m, "unfolded"), get(m, "folded")));
+    }
+    if let Some(g) = d.get("greedy_step") {
+        line(
+            "greedy step",
+            format!(
+                "exact box maximum, at most {} candidates per decision (4 corners, 4 edge vertices, 1 critical point per policy); actions Q.{}",
+                get(g, "candidates_max"),
+                get(g, "action_frac_bits")
+            ),
+        );
     }
     s
 }

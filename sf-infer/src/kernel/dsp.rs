@@ -25,7 +25,7 @@ fn aligned4<T>(p: *const T) -> bool {
 /// x̃ of at least `full` values, 4-byte aligned for `LDRD`.
 #[inline(always)]
 fn takes(full: usize, cols: usize, xt: &[i16]) -> bool {
-    full != 0 && full % 4 == 0 && full <= cols && xt.len() >= full && aligned4(xt.as_ptr())
+    full != 0 && full.is_multiple_of(4) && full <= cols && xt.len() >= full && aligned4(xt.as_ptr())
 }
 
 /// One int8 row's step of a pass: load four weights with `$load`, unpack them in two halves
@@ -144,7 +144,7 @@ pub(super) fn dot3_i8(w: &[u8], cols: usize, full: usize, xt: &[i16]) -> Option<
 /// int16 rows of `cols` (in kernel order) against x̃.
 #[inline]
 pub(super) fn dot3_i16(v: &[i16], cols: usize, full: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
-    if !takes(full, cols, xt) || cols % 2 != 0 || v.len() != 3 * cols || !aligned4(v.as_ptr()) {
+    if !takes(full, cols, xt) || !cols.is_multiple_of(2) || v.len() != 3 * cols || !aligned4(v.as_ptr()) {
         return None;
     }
     let (mut a0, mut a1, mut a2) = (0i32, 0i32, 0i32);

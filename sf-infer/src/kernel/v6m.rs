@@ -92,7 +92,7 @@ macro_rules! three_rows {
 /// 0, 2, 1, 3: byte offsets 0, 4, 2, 6 of each pass's four x̃.
 #[inline]
 pub(super) fn dot3_i8(w: &[u8], cols: usize, full: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
-    if full == 0 || full % 4 != 0 || full > cols || w.len() != 3 * cols || xt.len() < full {
+    if full == 0 || !full.is_multiple_of(4) || full > cols || w.len() != 3 * cols || xt.len() < full {
         return None;
     }
     // SAFETY: the loop runs `full / 4 ≥ 1` times, until `px` reaches `end = xt + full`. Pass g
@@ -122,7 +122,7 @@ pub(super) fn dot3_i8(w: &[u8], cols: usize, full: usize, xt: &[i16]) -> Option<
 /// `cols` (in kernel order, as x̃) against x̃: positions meet in order, byte offsets 0, 2, 4, 6.
 #[inline]
 pub(super) fn dot3_i16(v: &[i16], cols: usize, full: usize, xt: &[i16]) -> Option<[i32; ROWS]> {
-    if full == 0 || full % 4 != 0 || full > cols || v.len() != 3 * cols || xt.len() < full {
+    if full == 0 || !full.is_multiple_of(4) || full > cols || v.len() != 3 * cols || xt.len() < full {
         return None;
     }
     // SAFETY: the loop runs `full / 4 ≥ 1` times, until `px` reaches `end = xt + full`. Pass g

@@ -271,6 +271,7 @@ fn model_inputs(model: &Model<'_>) -> usize {
     match model {
         Model::Mlp(m) => m.inputs(),
         Model::Universal(m) => m.inputs(),
+        Model::Continuous(m) => m.mlp().inputs(),
         Model::Tabular(_) => 0,
     }
 }

@@ -1,0 +1,305 @@
+//! The greedy step over a continuous action box, in integers, with a certificate.
+//!
+//! A continuous model's folded heads give, for each policy j, the coefficients of a quadratic
+//! in the action `a = (x, y) ∈ [−1, 1]²`:
+//!
+//! ```text
+//! q(a) = c0 + c1·x + c2·y + c3·x² + c4·x·y + c5·y²      (c_k in Q-LSBs)
+//! ```
+//!
+//! The maximum of a quadratic over a box is attained at one of a fixed set of points: the
+//! 4 corners, the vertex of each of the 4 edges (a 1-D quadratic) when it lies inside the edge,
+//! and the interior critical point when q is strictly concave and the point lies inside. So
+//! [`maximize`] evaluates at most 9 candidates, always in the same order: its cost is fixed,
+//! with no iteration and no tolerance.
+//!
+//! # Fixed point
+//! Actions are Q14 (`±16384` is `±1`, so the corners are exact). A candidate that is a
+//! quotient (an edge vertex or the critical point) is rounded to the nearest Q14 value. Values
+//! are compared in *fine units*, `2^-28` Q-LSB, where `q` at a Q14 point is an exact integer:
+//!
+//! ```text
+//! V(x, y) = c0·2^28 + (c1·x + c2·y)·2^14 + c3·x² + c4·x·y + c5·y²        (exact, i128)
+//! ```
+//!
+//! # The certificate
+//! Rounding moves a candidate by at most ½ Q14 LSB per coordinate, `δ`. At an edge vertex the
+//! quadratic is flat to first order, so the value lost is exactly `|α|·δ²` (α the edge's x² or
+//! y² coefficient), computed from the division's remainder; at the critical point it is
+//! `½·δᵀ(−H)δ ≤ (|c3| + |c4| + |c5|)/4` fine units, or 0 when the division is exact. Corners
+//! lose nothing. The true maximum over the box is therefore at most
+//! `U = max over candidates of (V(rounded) + its loss bound)`, and the chosen action's exact value
+//! is `V*`. [`BoxMax::eps_argmax`] is `U − V*` in fine units, so
+//! `q(a_chosen) ≥ max_{a ∈ box} q(a) − eps_argmax` holds for the quadratic with these
+//! coefficients — computed per decision, not assumed.
+//!
+//! # Range
+//! Coefficients must satisfy `|c_k| < 2^47` ([`MAX_COEFFICIENT`]): then every product above fits
+//! an `i128` with room to spare. A folded head never comes close (`2^47` Q-LSBs is `2^23` in
+//! value at 24 fractional bits); a coefficient beyond it is refused with
+//! [`Error::CoefficientOutOfRange`], never clamped.
+
+use crate::error::{Error, Result};
+
+/// The number of quadratic coefficients per policy: `[c0, c1, c2, c3, c4, c5]`.
+pub const COEFFICIENTS: usize = 6;
+/// The dimension of the action box.
+pub const ACTION_DIMS: usize = 2;
+/// Fractional bits of an action: `ONE` = 2^14 is 1.0.
+pub const ACTION_FRAC_BITS: u32 = 14;
+/// The Q14 value of 1.0, the box's upper corner.
+pub const ONE: i32 = 1 << ACTION_FRAC_BITS;
+/// Fractional bits of a fine unit below a Q-LSB: `2·ACTION_FRAC_BITS`.
+pub const FINE_BITS: u32 = 2 * ACTION_FRAC_BITS;
+/// The largest coefficient magnitude (exclusive) that [`maximize`] accepts.
+pub const MAX_COEFFICIENT: i64 = 1 << 47;
+/// The most candidates one maximization evaluates: 4 corners, 4 edge vertices, 1 critical point.
+pub const MAX_CANDIDATES: usize = 9;
+
+/// The maximum of one policy's quadratic over the box.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BoxMax {
+    /// The chosen action, Q14 per dimension, each in `[−ONE, ONE]`.
+    pub action: [i16; ACTION_DIMS],
+    /// `V` at the chosen action, exact, in fine units (`2^-28` Q-LSB).
+    pub value: i128,
+    /// An upper bound on the maximum over the whole box, in fine units; `≥ value`.
+    pub upper: i128,
+    /// How many candidates were evaluated (corners included), at most [`MAX_CANDIDATES`].
+    pub candidates: u8,
+}
+
+impl BoxMax {
+    /// `upper − value`: the certified shortfall of the chosen action, in fine units.
+    pub fn eps_argmax(&self) -> i128 {
+        self.upper - self.value
+    }
+}
+
+/// `V(x, y)` in fine units, exact: see the module doc.
+pub fn value_at(c: &[i64; COEFFICIENTS], x: i32, y: i32) -> i128 {
+    let [c0, c1, c2, c3, c4, c5] = c.map(i128::from);
+    let (x, y) = (i128::from(x), i128::from(y));
+    (c0 << FINE_BITS) + ((c1 * x + c2 * y) << ACTION_FRAC_BITS) + c3 * x * x + c4 * x * y + c5 * y * y
+}
+
+/// `n / d` rounded to the nearest integer (ties away from zero), for `d > 0`.
+fn div_round(n: i128, d: i128) -> i128 {
+    let q = (2 * n.abs() + d) / (2 * d);
+    if n < 0 {
+        -q
+    } else {
+        q
+    }
+}
+
+/// The running best of the candidates, in a fixed order; ties keep the earlier candidate.
+struct Search<'c> {
+    c: &'c [i64; COEFFICIENTS],
+    best: (i32, i32, i128),
+    upper: i128,
+    candidates: u8,
+}
+
+impl Search<'_> {
+    fn offer(&mut self, x: i32, y: i32, loss_bound: i128) {
+        let v = value_at(self.c, x, y);
+        self.candidates += 1;
+        if v > self.best.2 {
+            self.best = (x, y, v);
+        }
+        self.upper = self.upper.max(v + loss_bound);
+    }
+}
+
+/// The maximum of `q` over `[−1, 1]²` and its certificate; see the module doc.
+///
+/// Candidates are offered in a fixed order (corners `(−,−), (−,+), (+,−), (+,+)`; the edges
+/// `x = −1, x = +1, y = −1, y = +1`; the critical point), and ties keep the earlier one.
+///
+/// Errors: [`Error::CoefficientOutOfRange`] if some `|c_k| ≥ 2^47`.
+pub fn maximize(c: &[i64; COEFFICIENTS]) -> Result<BoxMax> {
+    if c.iter().any(|k| k.unsigned_abs() >= MAX_COEFFICIENT.unsigned_abs()) {
+        return Err(Error::CoefficientOutOfRange);
+    }
+    let [_, c1, c2, c3, c4, c5] = c.map(i128::from);
+    let one = i128::from(ONE);
+    let mut s = Search { c, best: (-ONE, -ONE, value_at(c, -ONE, -ONE)), upper: i128::MIN, candidates: 0 };
+    for (x, y) in [(-ONE, -ONE), (-ONE, ONE), (ONE, -ONE), (ONE, ONE)] {
+        s.offer(x, y, 0);
+    }
+    // Along an edge the quadratic is `α·t² + β·t + const` in the free coordinate t (Q14 LSBs,
+    // fine units); its vertex `−β / 2α` is a maximum when α < 0.
+    for side in [-one, one] {
+        // x fixed: α = c5, β = c2·2^14 + c4·x.
+        if let Some((y, loss)) = edge_vertex(c5, (c2 << ACTION_FRAC_BITS) + c4 * side) {
+            s.offer(side as i32, y, loss);
+        }
+    }
+    for side in [-one, one] {
+        // y fixed: α = c3, β = c1·2^14 + c4·y.
+        if let Some((x, loss)) = edge_vertex(c3, (c1 << ACTION_FRAC_BITS) + c4 * side) {
+            s.offer(x, side as i32, loss);
+        }
+    }
+    // The critical point solves H·a = −g with H = [[2c3, c4], [c4, 2c5]] and
+    // g = (c1, c2)·2^14; it is the unique maximum when H is negative definite.
+    let det = 4 * c3 * c5 - c4 * c4;
+    if c3 < 0 && det > 0 {
+        let (gx, gy) = (c1 << ACTION_FRAC_BITS, c2 << ACTION_FRAC_BITS);
+        let (nx, ny) = (c4 * gy - 2 * c5 * gx, c4 * gx - 2 * c3 * gy);
+        // Strictly inside: |n| < ONE·det. (On the boundary an edge or corner covers it.)
+        if nx.abs() < one * det && ny.abs() < one * det {
+            let (x, y) = (div_round(nx, det), div_round(ny, det));
+            let exact = x * det == nx && y * det == ny;
+            let loss = if exact { 0 } else { (c3.abs() + c4.abs() + c5.abs()).div_ceil_4() };
+            s.offer(x as i32, y as i32, loss);
+        }
+    }
+    let (x, y, value) = s.best;
+    Ok(BoxMax { action: [x as i16, y as i16], value, upper: s.upper, candidates: s.candidates })
+}
+
+/// The rounded vertex of `α·t² + β·t` when it is a maximum strictly inside `(−ONE, ONE)`, and
+/// the value lost by rounding it, exactly and rounded up: with `t* = β/d`, `d = 2|α|` and
+/// `r = t·d − β`, the loss is `|α|·(t − t*)² = r²/(4|α|)` fine units.
+fn edge_vertex(alpha: i128, beta: i128) -> Option<(i32, i128)> {
+    if alpha >= 0 {
+        return None;
+    }
+    // t* = −β / 2α = β / 2|α|.
+    let d = 2 * alpha.abs();
+    if beta.abs() >= i128::from(ONE) * d {
+        return None;
+    }
+    let t = div_round(beta, d);
+    // |r| ≤ d/2 = |α| < 2^47, so r² fits.
+    let r = t * d - beta;
+    let four_alpha = 2 * d;
+    Some((t as i32, (r * r + four_alpha - 1) / four_alpha))
+}
+
+/// Ceiling division by 4 of a non-negative value: the `δ² ≤ ¼` loss bounds.
+trait DivCeil4 {
+    fn div_ceil_4(self) -> Self;
+}
+
+impl DivCeil4 for i128 {
+    fn div_ceil_4(self) -> i128 {
+        (self + 3) >> 2
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::indexing_slicing, clippy::unwrap_used)]
+    use super::*;
+
+    /// An independent f64 reference: exact 1-D maxima by coordinate ascent from every point
+    /// of a grid, which reaches the global maximum's basin whatever the curvature.
+    fn reference_max(c: &[i64; 6]) -> f64 {
+        let c = c.map(|k| k as f64);
+        let q = |x: f64, y: f64| c[0] + c[1] * x + c[2] * y + c[3] * x * x + c[4] * x * y + c[5] * y * y;
+        // The maximum of a·t² + b·t over [−1, 1].
+        let argmax_1d = |a: f64, b: f64| -> f64 {
+            let mut best = if a + b > a - b { 1.0 } else { -1.0 };
+            if a < 0.0 && (b / (2.0 * a)).abs() < 1.0 {
+                let t = -b / (2.0 * a);
+                if a * t * t + b * t > a * best * best + b * best {
+                    best = t;
+                }
+            }
+            best
+        };
+        let n = 10;
+        let mut best = f64::MIN;
+        for i in 0..=n {
+            for j in 0..=n {
+                let (mut x, mut y) = (-1.0 + 2.0 * i as f64 / n as f64, -1.0 + 2.0 * j as f64 / n as f64);
+                best = best.max(q(x, y));
+                for _ in 0..300 {
+                    x = argmax_1d(c[3], c[1] + c[4] * y);
+                    y = argmax_1d(c[5], c[2] + c[4] * x);
+                }
+                best = best.max(q(x, y));
+            }
+        }
+        best
+    }
+
+    fn to_q(v: i128) -> f64 {
+        v as f64 / (1u64 << FINE_BITS) as f64
+    }
+
+    /// A small deterministic generator, so the test needs no dependency.
+    fn lcg(state: &mut u64) -> i64 {
+        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*state >> 33) as i64) - (1 << 30)
+    }
+
+    #[test]
+    fn the_certificate_brackets_the_true_maximum_of_random_quadratics() {
+        let mut st = 7u64;
+        for case in 0..1500 {
+            let scale = 1i64 << (case % 24);
+            let c: [i64; 6] = core::array::from_fn(|_| lcg(&mut st) % (scale * 1000 + 1));
+            let m = maximize(&c).unwrap();
+            let truth = reference_max(&c);
+            let chosen = to_q(m.value);
+            let upper = to_q(m.upper);
+            // The chosen value is exact at its point, so it cannot exceed the true maximum.
+            let tol = 1e-9 * truth.abs().max(1.0);
+            assert!(chosen <= truth + tol, "case {case}: chosen {chosen} > max {truth} for {c:?}");
+            assert!(upper + tol >= truth, "case {case}: upper {upper} < max {truth} for {c:?}");
+            assert!(m.eps_argmax() >= 0);
+            assert_eq!(m.value, value_at(&c, m.action[0].into(), m.action[1].into()));
+        }
+    }
+
+    #[test]
+    fn a_concave_bowl_inside_the_box_is_found_at_its_centre() {
+        // q = −(x − 0.25)² − 2(y + 0.5)², times 2^20: max 0 at (0.25, −0.5).
+        let s = 1i64 << 20;
+        let c = [-(s / 16 + s / 2), s / 2, -2 * s, -s, 0, -2 * s];
+        let m = maximize(&c).unwrap();
+        assert_eq!(m.action, [4096, -8192]);
+        assert_eq!(m.value, 0);
+        // Every edge's vertex is inside its edge here, so all 9 candidates are evaluated.
+        assert_eq!(m.candidates, 9);
+    }
+
+    #[test]
+    fn a_saddle_takes_its_maximum_on_the_boundary() {
+        // q = x² − y²: max 1 at x = ±1, y = 0 (edge vertices); the first in order is x = −1.
+        let s = 1i64 << 20;
+        let m = maximize(&[0, 0, 0, s, 0, -s]).unwrap();
+        assert_eq!(m.action, [-ONE as i16, 0]);
+        assert_eq!(to_q(m.value), s as f64);
+        assert_eq!(m.eps_argmax(), 0, "the vertex is exact, so nothing is lost");
+    }
+
+    #[test]
+    fn linear_values_pick_the_corner_of_the_gradient() {
+        let m = maximize(&[5, 3, -2, 0, 0, 0]).unwrap();
+        assert_eq!(m.action, [ONE as i16, -ONE as i16]);
+        assert_eq!(m.candidates, 4);
+        assert_eq!(to_q(m.value), 10.0);
+    }
+
+    #[test]
+    fn a_rounded_vertex_reports_a_positive_certificate_within_its_bound() {
+        // q = −3x² + x: vertex x = 1/6, not a Q14 point.
+        let c = [0, 1 << 20, 0, -3 << 20, 0, -(1 << 20)];
+        let m = maximize(&c).unwrap();
+        assert!(m.eps_argmax() > 0);
+        assert!(m.eps_argmax() <= ((3i128 << 20) + (1 << 20) + 3) / 4);
+    }
+
+    #[test]
+    fn coefficients_past_the_range_are_refused() {
+        assert_eq!(maximize(&[0, 0, 0, 0, 0, MAX_COEFFICIENT]), Err(Error::CoefficientOutOfRange));
+        assert_eq!(maximize(&[i64::MIN, 0, 0, 0, 0, 0]), Err(Error::CoefficientOutOfRange));
+        assert!(maximize(&[MAX_COEFFICIENT - 1; 6]).is_ok());
+        assert!(maximize(&[-(MAX_COEFFICIENT - 1); 6]).is_ok());
+    }
+}
