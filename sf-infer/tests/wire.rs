@@ -78,6 +78,22 @@ fn every_message_round_trips_through_a_frame() {
         DeviceMsg::Stats { stack_peak_bytes: 1500, frames_ok: 1, frames_bad: 2, decisions: 3 },
         DeviceMsg::Ack { offset: u32::MAX },
         DeviceMsg::Committed { slot_seq: 2, blob_crc: 0, task_kept: false },
+        DeviceMsg::ContinuousAction {
+            seq: 9,
+            action: [16384, -16384],
+            policy: 2,
+            q: 1 << 33,
+            eps_argmax: 1,
+            ticks: 42,
+        },
+        DeviceMsg::ContinuousAction {
+            seq: u32::MAX,
+            action: [i16::MIN, i16::MAX],
+            policy: 255,
+            q: i64::MIN,
+            eps_argmax: i64::MAX,
+            ticks: u32::MAX,
+        },
     ];
     for msg in device {
         let f = frame_of(&msg);
@@ -176,7 +192,8 @@ fn the_protocol_version_is_read_from_any_ready() {
         blob_crc: 7,
         slot_seq: 0,
     };
-    assert_eq!(ready_protocol(&mut strip(frame_of(&v2))), Some(2));
+    assert_eq!(ready_protocol(&mut strip(frame_of(&v2))), Some(PROTOCOL_VERSION));
+    assert_eq!(PROTOCOL_VERSION, 3, "version 3 added ContinuousAction");
     let v3 = V3::Ready { protocol: 300, fields: [1, 2, 3] };
     assert_eq!(ready_protocol(&mut strip(frame_of(&v3))), Some(300));
     assert_eq!(ready_protocol(&mut strip(frame_of(&DeviceMsg::Pong))), None);
@@ -385,6 +402,14 @@ mod written_out_serialize_matches_the_derive {
             blob_crc: u32,
             task_kept: bool,
         },
+        ContinuousAction {
+            seq: u32,
+            action: [i16; 2],
+            policy: u8,
+            q: i64,
+            eps_argmax: i64,
+            ticks: u32,
+        },
     }
 
     fn host_mirror(m: &HostMsg) -> HostMirror {
@@ -431,6 +456,9 @@ mod written_out_serialize_matches_the_derive {
             DeviceMsg::Ack { offset } => DeviceMirror::Ack { offset },
             DeviceMsg::Committed { slot_seq, blob_crc, task_kept } => {
                 DeviceMirror::Committed { slot_seq, blob_crc, task_kept }
+            }
+            DeviceMsg::ContinuousAction { seq, action, policy, q, eps_argmax, ticks } => {
+                DeviceMirror::ContinuousAction { seq, action, policy, q, eps_argmax, ticks }
             }
         }
     }
@@ -490,6 +518,11 @@ mod written_out_serialize_matches_the_derive {
                 blob_crc,
                 task_kept
             }),
+            (u(), any::<[i16; 2]>(), b(), q(), q(), u()).prop_map(
+                |(seq, action, policy, q, eps_argmax, ticks)| {
+                    DeviceMsg::ContinuousAction { seq, action, policy, q, eps_argmax, ticks }
+                }
+            ),
         ]
     }
 

@@ -13,6 +13,7 @@
 //! device → host: Ready { protocol, .. } | Pong | TaskSet { ticks }
 //!                | Action { seq, action, policy, q, ticks } | Error { seq, code } | Stats { .. }
 //!                | Ack { offset } | Committed { slot_seq, blob_crc, task_kept }
+//!                | ContinuousAction { seq, action, policy, q, eps_argmax, ticks }
 //! ```
 //!
 //! The protocol's version is [`PROTOCOL_VERSION`]; `Ready` carries it as its first field, and
@@ -37,8 +38,9 @@ pub const MAX_FRAME: usize = 256;
 pub const SEQ_UNKNOWN: u32 = 0;
 
 /// The version of this protocol, sent first in [`DeviceMsg::Ready`]. Version 1 had no update
-/// messages and no version field; version 2 added both (`docs/PROTOCOL.md`).
-pub const PROTOCOL_VERSION: u16 = 2;
+/// messages and no version field; version 2 added both; version 3 added
+/// [`DeviceMsg::ContinuousAction`] (`docs/PROTOCOL.md`).
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// The most blob bytes one [`HostMsg::Chunk`] carries. Frames could carry up to 241 (with the
 /// tag, a 5-byte offset, a 2-byte length, the CRC and the COBS overhead within [`MAX_FRAME`]);
@@ -108,11 +110,12 @@ pub enum DeviceMsg {
         /// [`PROTOCOL_VERSION`]: the first field of `Ready` in every version from 2 on.
         protocol: u16,
         /// Model kind byte ([`crate::ModelKind`]): 0 tabular, 1 MLP, 2 MLP with int16 heads,
-        /// 3 universal (USFA; served only by a build with sf-infer's feature `universal`).
+        /// 3 universal (USFA; served only by a build with sf-infer's feature `universal`),
+        /// 4 continuous (answers `Observe` with `ContinuousAction`; feature `continuous`).
         kind: u8,
         /// P.
         policies: u8,
-        /// A.
+        /// A (for a continuous model: its basis functions, 6).
         actions: u8,
         /// d: the length `SetTask` must have.
         features: u8,
@@ -177,6 +180,22 @@ pub enum DeviceMsg {
         /// `true` if the task set before was folded again for the new model; `false` if the
         /// new model's dims differ (or no task was set), so `SetTask` must come first.
         task_kept: bool,
+    },
+    /// The decision of a continuous model ([`crate::continuous`]) for `Observe { seq, .. }`.
+    ContinuousAction {
+        /// The observation's seq.
+        seq: u32,
+        /// The action, Q14 per dimension (16384 is 1.0), inside the box `[−1, 1]²`.
+        action: [i16; 2],
+        /// The source policy whose box maximum it is.
+        policy: u8,
+        /// Its Q value, raw, with the blob's `psi_frac_bits + w_frac_bits` fractional bits.
+        q: i64,
+        /// The decision's certificate in the same units: `q` is within `eps_argmax` of the
+        /// model's maximum over the box and the policies.
+        eps_argmax: i64,
+        /// SysTick ticks spent in the decision.
+        ticks: u32,
     },
 }
 

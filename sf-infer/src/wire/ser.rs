@@ -177,6 +177,13 @@ impl Serialize for DeviceMsg {
                 f.u32(*slot_seq)?.u32(*blob_crc)?.bool(*task_kept)?;
                 f
             }
+            DeviceMsg::ContinuousAction { seq, action: [x, y], policy, q, eps_argmax, ticks } => {
+                // An array is a tuple to postcard: no length, each i16 a zig-zag varint.
+                let mut f = message(s, 8)?;
+                f.u32(*seq)?.i64(i64::from(*x))?.i64(i64::from(*y))?.u8(*policy)?;
+                f.i64(*q)?.i64(*eps_argmax)?.u32(*ticks)?;
+                f
+            }
         };
         f.0.end()
     }
