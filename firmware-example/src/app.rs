@@ -58,7 +58,7 @@ struct Serving {
 
 fn send<U: Write>(uart: &mut U, msg: &DeviceMsg) {
     let mut buf = [0u8; MAX_FRAME];
-    // Every DeviceMsg fits MAX_FRAME (the largest, Action, is under 32 bytes), so encoding
+    // Every DeviceMsg fits MAX_FRAME (the largest, ContinuousAction, is under 40 bytes), so encoding
     // cannot fail; a UART write error has nobody to be reported to and is dropped.
     if let Ok(frame) = encode(msg, &mut buf) {
         let _ = uart.write_all(frame);
@@ -260,6 +260,24 @@ fn handle<P: Platform>(
                 },
                 Some(_) => Input::Observation(&obs),
             };
+            // A continuous model (feature `continuous`) answers with its action in the box.
+            #[cfg(feature = "continuous")]
+            if model.kind() == sf_infer::ModelKind::Continuous {
+                let (decision, ticks) = platform.measure(|| {
+                    if *folded_mode {
+                        model.decide_continuous_folded(input, folded, scratch)
+                    } else {
+                        match folded.task() {
+                            Some(task) => model.decide_continuous(input, task, scratch),
+                            None => Err(Error::NoTask),
+                        }
+                    }
+                });
+                let d = decision.map_err(|e| (seq, e))?;
+                counters.decisions = counters.decisions.wrapping_add(1);
+                let (action, policy, q, eps_argmax) = (d.action, d.policy, d.q, d.eps_argmax);
+                return Ok(DeviceMsg::ContinuousAction { seq, action, policy, q, eps_argmax, ticks });
+            }
             // Feature `f32-baseline`: every decision, in either mode, is the f32 network's.
             #[cfg(feature = "f32-baseline")]
             let (decision, ticks) = {

@@ -65,7 +65,7 @@ fn golden_vectors_match(blob: &str, golden: &str) {
     assert_eq!(again, stored);
     // The folded and unfolded paths choose the same action on most golden inputs; where they
     // differ the q values are close (the fold bound), which the sf-infer tests check.
-    let same = stored.decisions.iter().filter(|d| d.folded.0 == d.unfolded.0).count();
+    let same = stored.decisions.iter().filter(|d| d.folded.same_action(&d.unfolded)).count();
     assert!(same * 10 >= stored.decisions.len() * 9, "{same} of {}", stored.decisions.len());
 }
 

@@ -253,7 +253,14 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
                 for s in &r.steps {
                     println!(
                         "{:>4} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>6} ({:>6.3}, {:>6.3})",
-                        s.t, s.state[0], s.state[1], s.state[2], s.state[3], s.action, s.tip[0], s.tip[1]
+                        s.t,
+                        s.state[0],
+                        s.state[1],
+                        s.state[2],
+                        s.state[3],
+                        s.action.map_or_else(|| "box".to_string(), |a| a.to_string()),
+                        s.tip[0],
+                        s.tip[1]
                     );
                 }
             }

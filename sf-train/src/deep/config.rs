@@ -28,6 +28,26 @@ pub enum Head {
     Dueling,
 }
 
+/// The reacher's action space.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActionSpace {
+    /// The 9 sign torques `{−1, 0, 1}²`.
+    #[default]
+    Discrete,
+    /// Torques in the box `[−1, 1]²` (Gymnasium's `Box(−1, 1, (2,))`); the network's head
+    /// gives ψ in the quadratic action basis (`docs/CONTINUOUS.md`).
+    Continuous,
+}
+
+impl ActionSpace {
+    /// `true` for [`ActionSpace::Discrete`], so checkpoints of discrete networks keep their
+    /// metadata bytes.
+    pub fn is_discrete(&self) -> bool {
+        *self == ActionSpace::Discrete
+    }
+}
+
 /// Which code computes the gradient updates.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

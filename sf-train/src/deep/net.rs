@@ -4,7 +4,7 @@
 use candle_core::{DType, Device, Module, Result, Tensor};
 use candle_nn::{linear, Linear, VarBuilder, VarMap};
 
-use super::config::{Head, Layout};
+use super::config::{ActionSpace, Head, Layout};
 
 /// Shapes of an SF network.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -29,6 +29,10 @@ pub struct NetShape {
     /// policy and takes `[observation; z]`.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub task_inputs: usize,
+    /// Discrete, or continuous: then `actions` counts the basis functions of the action box
+    /// (6, the quadratic basis) and each head's `actions × d` outputs are ψ's coefficients.
+    #[serde(default, skip_serializing_if = "ActionSpace::is_discrete")]
+    pub action_space: ActionSpace,
 }
 
 fn is_zero(n: &usize) -> bool {

@@ -238,6 +238,7 @@ mod tests {
                 layout,
                 head,
                 task_inputs: 0,
+                action_space: Default::default(),
             };
             let vars = VarMap::new();
             let net = SfNet::new(&vars, shape.clone()).unwrap();
@@ -275,6 +276,7 @@ mod tests {
             layout: Layout::Shared,
             head: Head::Plain,
             task_inputs: 12,
+            action_space: Default::default(),
         };
         let vars = VarMap::new();
         let net = SfNet::new(&vars, shape.clone()).unwrap();

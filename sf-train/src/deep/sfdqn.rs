@@ -166,6 +166,7 @@ impl Trainer {
             layout: cfg.layout,
             head: cfg.head,
             task_inputs,
+            action_space: Default::default(),
         };
         let usfa = universal.then(|| cfg.usfa.clone().unwrap_or_default());
         let online = VarMap::new();

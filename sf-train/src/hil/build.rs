@@ -53,11 +53,13 @@ pub fn build_firmware(
 }
 
 /// The firmware features a model-less build needs to serve `blob`: `universal` for a universal
-/// model (kind 3), which the default builds leave out for flash; none otherwise (a blob that
+/// model (kind 3) and `continuous` for a continuous one (kind 4), which the default builds leave
+/// out for flash; none otherwise (a blob that
 /// does not parse gets the default build, which reports it at boot).
 pub fn features_for_blob(blob: &[u8]) -> &'static [&'static str] {
     match sf_infer::blob::BlobView::new_checked(blob).map(|v| v.kind()) {
         Ok(sf_infer::ModelKind::Universal) => &["universal"],
+        Ok(sf_infer::ModelKind::Continuous) => &["continuous"],
         _ => &[],
     }
 }

@@ -36,6 +36,7 @@ pub use report::{HilReport, Spread, TaskResult};
 
 use crate::deep::eval::eval_seed;
 use crate::env::Env;
+use crate::quant::choice::Choice;
 use crate::quant::golden::Golden;
 use crate::quant::report::{HostFolded, HostScratch};
 use crate::quant::{obs_fixed, w_fixed};
@@ -84,10 +85,7 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
     let mut model = Model::from_bytes(&o.blob).map_err(|e| anyhow::anyhow!("blob: {e}"))?;
     let mut frac = model.obs_frac_bits().context("HIL needs an MLP blob")?;
     let mut serving: &[u8] = &o.blob;
-    anyhow::ensure!(
-        model.features() == FEATURES && model.actions() == ACTIONS,
-        "blob is not a reacher model"
-    );
+    anyhow::ensure!(is_reacher_model(&model), "blob is not a reacher model");
     let sizes = elf::sizes(&o.elf)?;
     let slot_file = match o.slot {
         Some((slot, seq)) => Some(SlotFile::write(o.board, &o.blob, slot, seq)?),
@@ -140,25 +138,21 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
                         injected.push(f);
                     }
                 }
-                let host = model
-                    .gpi_folded(Input::Observation(&x), &*folded, &mut scratch)
+                let host = Choice::host_folded(&model, Input::Observation(&x), &*folded, &mut scratch)
                     .map_err(anyhow::Error::msg)?;
-                let (action, policy, q, tk) = s.observe(seq, &x)?;
+                let (choice, tk) = s.observe(seq, &x)?;
                 decisions += 1;
                 ticks.push(tk);
-                if (action, policy, q) != (host.action, host.policy, host.q) {
-                    mismatches += 1;
-                }
-                anyhow::ensure!(
-                    usize::from(action) < ACTIONS,
-                    "device chose action {action}, not below {ACTIONS}"
-                );
-                let torque = env.torque(usize::from(action));
-                let (next, done) = env.step(usize::from(action), &mut phi);
+                mismatches += usize::from(choice != host);
+                let (next, done, torque) = apply(&mut env, choice, &mut phi)?;
                 ret += phi.iter().zip(w).map(|(p, w)| p * w).sum::<f64>();
                 if ep == 0 {
                     let (state, tip) = (env.state(), env.tip());
-                    steps.push(StepRecord { t: t + 1, state, action: usize::from(action), torque, tip, phi });
+                    let action = match choice {
+                        Choice::Discrete(a, ..) => Some(usize::from(a)),
+                        Choice::Continuous(..) => None,
+                    };
+                    steps.push(StepRecord { t: t + 1, state, action, torque, tip, phi });
                 }
                 if done {
                     break;
@@ -174,10 +168,9 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
             let mut host_ret = 0.0;
             for _ in 0..o.max_steps {
                 let x = obs_fixed(&obs, frac)?;
-                let d = model
-                    .gpi_folded(Input::Observation(&x), &*folded, &mut scratch)
+                let d = Choice::host_folded(&model, Input::Observation(&x), &*folded, &mut scratch)
                     .map_err(anyhow::Error::msg)?;
-                let (next, done) = env.step(usize::from(d.action), &mut phi);
+                let (next, done, _) = apply(&mut env, d, &mut phi)?;
                 host_ret += phi.iter().zip(w).map(|(p, w)| p * w).sum::<f64>();
                 if done {
                     break;
@@ -220,10 +213,10 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
                 s.set_task(w)?;
                 for d in g.decisions.iter().filter(|d| d.task == ti) {
                     seq += 1;
-                    let (a, p, q, tk) = s.observe(seq, &g.observations[d.obs])?;
+                    let (choice, tk) = s.observe(seq, &g.observations[d.obs])?;
                     let want = if folded_mode { d.folded } else { d.unfolded };
                     golden_checked += 1;
-                    golden_mismatches += usize::from((a, p, q) != want);
+                    golden_mismatches += usize::from(choice != want);
                     if !folded_mode {
                         unfolded_ticks.push(tk);
                     }
@@ -265,6 +258,36 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
         trajectories,
         update: update_report,
     })
+}
+
+/// A reacher model: its d features, and either the 9 discrete actions or the continuous box.
+fn is_reacher_model(model: &Model<'_>) -> bool {
+    model.features() == FEATURES
+        && (model.kind() == sf_infer::ModelKind::Continuous || model.actions() == ACTIONS)
+}
+
+/// Takes the device's (or host's) choice in the reacher: `(observation, done, torque)`. An
+/// action outside the model's action space is an error naming it, never a clamp.
+fn apply(
+    env: &mut Reacher,
+    choice: Choice,
+    phi: &mut [f64; FEATURES],
+) -> anyhow::Result<(crate::reacher::env::Observation, bool, [f64; 2])> {
+    match choice {
+        Choice::Discrete(action, ..) => {
+            let a = usize::from(action);
+            anyhow::ensure!(a < ACTIONS, "device chose action {action}, not below {ACTIONS}");
+            let torque = env.torque(a);
+            let (obs, done) = env.step(a, phi);
+            Ok((obs, done, torque))
+        }
+        Choice::Continuous(..) => {
+            let a = choice.box_action().unwrap_or_default();
+            let torque = env.torque_continuous(a).map_err(|e| anyhow::anyhow!("device chose {e}"))?;
+            let (obs, done) = env.step_continuous(a, phi).map_err(|e| anyhow::anyhow!("device chose {e}"))?;
+            Ok((obs, done, torque))
+        }
+    }
 }
 
 fn model_inputs(model: &Model<'_>) -> usize {

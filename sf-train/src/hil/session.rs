@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 use sf_infer::wire::{DeviceMsg, HostMsg};
 
 use super::link::{Incoming, Link};
+use crate::quant::choice::Choice;
 
 /// The host's side of the link, with what went wrong so far.
 pub struct Session {
@@ -60,14 +61,14 @@ impl Session {
         }
     }
 
-    pub(super) fn observe(&mut self, seq: u32, obs: &[i16]) -> anyhow::Result<(u8, u8, i64, u32)> {
+    /// The device's decision for `obs` (an `Action` or a `ContinuousAction`) and its ticks.
+    pub(super) fn observe(&mut self, seq: u32, obs: &[i16]) -> anyhow::Result<(Choice, u32)> {
         let obs = heapless::Vec::from_slice(obs).map_err(|_| anyhow::anyhow!("observation too long"))?;
         self.link.send(&HostMsg::Observe { seq, obs })?;
-        match self.expect("Action")? {
-            DeviceMsg::Action { seq: s, action, policy, q, ticks } if s == seq => {
-                Ok((action, policy, q, ticks))
-            }
-            other => anyhow::bail!("expected Action for seq {seq}, got {other:?}"),
+        let msg = self.expect("Action")?;
+        match Choice::from_device(&msg) {
+            Some((s, choice, ticks)) if s == seq => Ok((choice, ticks)),
+            _ => anyhow::bail!("expected Action for seq {seq}, got {msg:?}"),
         }
     }
 

@@ -6,6 +6,7 @@
 use serde::{Deserialize, Serialize};
 use sf_infer::{Input, Model};
 
+use super::choice::Choice;
 use super::report::{HostFolded, HostScratch};
 
 /// One decision, unfolded and folded.
@@ -15,10 +16,10 @@ pub struct GoldenDecision {
     pub task: usize,
     /// Index into [`Golden::observations`].
     pub obs: usize,
-    /// `Model::gpi`: (action, policy, q).
-    pub unfolded: (u8, u8, i64),
-    /// `Model::gpi_folded`: (action, policy, q).
-    pub folded: (u8, u8, i64),
+    /// From the unfolded task: `Model::gpi` (action, policy, q), or `decide_continuous`.
+    pub unfolded: Choice,
+    /// From the folded task: `Model::gpi_folded`, or `decide_continuous_folded`.
+    pub folded: Choice,
 }
 
 /// A golden-vector file.
@@ -54,16 +55,11 @@ pub fn generate(blob: &[u8], tasks: Vec<Vec<i16>>, observations: Vec<Vec<i16>>) 
         model.fold_task(&task, &mut *folded).map_err(|e| anyhow::anyhow!("task {ti}: {e}"))?;
         for (oi, obs) in observations.iter().enumerate() {
             let input = Input::Observation(obs);
-            let u = model.gpi(input, &task, &mut scratch).map_err(|e| anyhow::anyhow!("obs {oi}: {e}"))?;
-            let f = model
-                .gpi_folded(input, &*folded, &mut scratch)
+            let unfolded = Choice::host(&model, input, &task, &mut scratch)
                 .map_err(|e| anyhow::anyhow!("obs {oi}: {e}"))?;
-            decisions.push(GoldenDecision {
-                task: ti,
-                obs: oi,
-                unfolded: (u.action, u.policy, u.q),
-                folded: (f.action, f.policy, f.q),
-            });
+            let folded = Choice::host_folded(&model, input, &*folded, &mut scratch)
+                .map_err(|e| anyhow::anyhow!("obs {oi}: {e}"))?;
+            decisions.push(GoldenDecision { task: ti, obs: oi, unfolded, folded });
         }
     }
     Ok(Golden { blob_crc: blob_crc(blob), tasks, observations, decisions })

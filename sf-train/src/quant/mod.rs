@@ -5,8 +5,10 @@
 //! - [`ptq`]: the int8 scheme (TFLite-style, see `docs/BLOB_FORMAT.md`) and the blob.
 //! - [`report`]: ε, action agreement, int8 vs f32 returns and the transfer bound.
 //! - [`golden`]: fixed inputs and the decisions `sf-infer` gives for them.
+//! - [`choice`]: a decision of either action space, host's or device's.
 
 pub mod calib;
+pub mod choice;
 pub mod golden;
 pub mod ptq;
 pub mod report;

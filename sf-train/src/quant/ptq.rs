@@ -25,11 +25,14 @@
 //!   accumulator from overflowing), the row scale is raised to `|b| / 2^30` instead.
 
 use serde::Serialize;
+use sf_infer::continuous::ActionBasis;
 use sf_infer::mlp::{HeadBits, InputQuant, TrunkLayout};
 use sf_infer::quantize::{frac_bits_for, quantize_multiplier};
-use sf_infer::writer::{write_mlp, write_universal, DenseSpec, HiddenSpec, MlpSpec, UniversalSpec};
+use sf_infer::writer::{
+    write_continuous, write_mlp, write_universal, DenseSpec, HiddenSpec, MlpSpec, UniversalSpec,
+};
 
-use crate::deep::config::Layout;
+use crate::deep::config::{ActionSpace, Layout};
 use crate::deep::policy::{DenseF32, SfPolicy};
 use crate::reacher::env::Observation;
 
@@ -112,8 +115,12 @@ pub fn quantize(policy: &SfPolicy, calib: &[Observation], opts: &PtqOptions) -> 
     let xs: Vec<Vec<f32>> = calib.iter().map(|o| o.iter().map(|&v| v as f32).collect()).collect();
     let units = vec![obs_frac_bits; shape.inputs];
     let (spec, scheme) = quantize_inputs(policy, &xs, input_ranges, &units, obs_frac_bits, opts)?;
-    let blob = write_mlp(&spec)
-        .map_err(|e| anyhow::anyhow!("the quantized network does not form a valid blob: {e}"))?;
+    // A continuous network is the same MLP, its head rows ψ's coefficients in the action basis.
+    let blob = match shape.action_space {
+        ActionSpace::Discrete => write_mlp(&spec),
+        ActionSpace::Continuous => write_continuous(&spec, ActionBasis::Quadratic2),
+    }
+    .map_err(|e| anyhow::anyhow!("the quantized network does not form a valid blob: {e}"))?;
     Ok(Quantized { spec, blob, scheme: Scheme { calib_states: calib.len(), ..scheme } })
 }
 

@@ -88,8 +88,8 @@ pub struct StepRecord {
     pub t: usize,
     /// `[θ1, θ2, θ̇1, θ̇2]` after the step, angles wrapped to (−π, π].
     pub state: [f64; 4],
-    /// The action index taken.
-    pub action: usize,
+    /// The action index taken; `None` for a continuous action (then `torque` says it all).
+    pub action: Option<usize>,
     /// The joint torques applied (N·m).
     pub torque: [f64; 2],
     /// The tip after the step.
@@ -136,7 +136,7 @@ pub fn record(
         };
         let torque = env.torque(action);
         env.step(action, &mut phi);
-        out.push(StepRecord { t, state: env.state(), action, torque, tip: env.tip(), phi });
+        out.push(StepRecord { t, state: env.state(), action: Some(action), torque, tip: env.tip(), phi });
     }
     Ok(Rollout { constants: Constants::of(cfg), initial_state, initial_tip, steps: out })
 }
