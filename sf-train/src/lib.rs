@@ -2,6 +2,8 @@
 //!
 //! - [`tabular`]: exact, TD and Monte-Carlo SFs, value iteration, GPI and its bound, w and φ
 //!   regression, export to `sf-infer` tabular blobs, the four-room demo.
+//! - [`lq`]: the exact linear–quadratic reference for continuous actions: ψ by Stein
+//!   equations, LQR optima, the boxed and unboxed GPI step, the transfer bound.
 //! - [`demo`]: the main job on built-in defaults.
 //! - [`setup`]: what the hardware-in-the-loop step needs beyond Rust, checked or installed first.
 //! - [`sweep`]: many training runs from one spec, on this machine or as a Slurm job array.
@@ -10,6 +12,7 @@ pub mod deep;
 pub mod demo;
 pub mod env;
 pub mod hil;
+pub mod lq;
 pub mod inspect;
 pub mod outfile;
 pub mod plot;
