@@ -18,7 +18,7 @@ Exit status:
   0  success
   1  error: bad input, a missing or malformed file, a failed build or I/O
   2  usage error: an unknown flag or a bad value (from the argument parser)
-  3  the command ran, but a check it reports failed: a GPI bound (tabular gpi|learn|export),
+  3  the command ran, but a check it reports failed: a GPI bound (tabular gpi|learn|export, lq gpi),
      bit-exactness on the device (hil), or a required line of the demo's summary";
 
 #[derive(Parser)]
@@ -53,6 +53,9 @@ enum Command {
     /// Tabular SFs on a finite MDP: exact GPI transfer, SF learning, export.
     #[command(subcommand)]
     Tabular(commands::tabular::Tabular),
+    /// A linear–quadratic system: the exact reference for GPI on continuous actions.
+    #[command(subcommand)]
+    Lq(commands::lq::Lq),
     /// The two-joint reacher on rapier2d: simulate, train SF-DQN and DQN, evaluate, export.
     #[command(subcommand)]
     Reacher(commands::reacher::ReacherCmd),
@@ -115,6 +118,7 @@ fn main() -> ExitCode {
             commands::demo(&out, board, episodes, no_install)
         }
         Command::Tabular(t) => commands::tabular::run(t),
+        Command::Lq(l) => commands::lq::run(l),
         Command::Reacher(r) => commands::reacher::run(r),
         Command::Export(a) => {
             eprintln!("note: `sf-train export` is now `sf-train reacher export`");

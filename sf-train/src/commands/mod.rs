@@ -4,6 +4,7 @@ pub mod deep;
 pub mod export;
 pub mod hil;
 pub mod image;
+pub mod lq;
 pub mod progress;
 pub mod reacher;
 pub mod sweep;

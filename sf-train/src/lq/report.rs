@@ -71,6 +71,8 @@ pub struct QueryReport {
     pub q_gpi_unboxed: Option<Estimate>,
     /// Exact `Q*_i(s0, a0)` (LQR tasks).
     pub q_star: Option<f64>,
+    /// The same by rollouts of `a = −K* s` (on the same noise as the GPI rollouts).
+    pub q_star_mc: Option<Estimate>,
     /// `Q*_i − Q^{GPI}` (mean) on the box.
     pub gap_boxed: Option<f64>,
     /// `Q*_i − Q^{GPI}` (mean) without a box.
@@ -234,6 +236,7 @@ pub fn gpi_report(spec: &Spec, mut progress: impl FnMut(usize, usize)) -> Result
                 q_gpi_boxed: q_gpi_boxed.as_ref().map(|mm| mm.value),
                 q_gpi_unboxed: q_gpi_unboxed.as_ref().map(|mm| mm.value),
                 q_star: task.lqr.as_ref().map(|(_, sol)| sol.q_star.eval(&x)),
+                q_star_mc: optimal.as_ref().map(|mm| mm.value),
                 gap_boxed: None,
                 gap_unboxed: None,
                 gpi_theorem_boxed: None,
