@@ -407,6 +407,9 @@ fn bad_specs_are_refused_naming_the_field() {
         assert_eq!(err.matches(want).count(), 1, "named once: {err}");
         assert!(out.stdout.is_empty());
     }
+    let out = run(&["lq", "gpi", "--spec", example_path().to_str().unwrap(), "--rollouts", "1"]);
+    assert_eq!(out.status.code(), Some(2), "a bad flag value is a usage error");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("must be at least 2"));
     let out = run(&["lq", "gpi", "--spec", "no/such.toml"]);
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--spec no/such.toml: not found"));

@@ -20,7 +20,7 @@ pub enum Lq {
         #[arg(long)]
         spec: PathBuf,
         /// Rollouts per estimate instead of the spec's `rollouts` (at least 2).
-        #[arg(long)]
+        #[arg(long, value_parser = at_least_two)]
         rollouts: Option<usize>,
         /// Print one JSON object and nothing else on stdout.
         #[arg(long)]
@@ -33,7 +33,6 @@ pub fn run(cmd: Lq) -> anyhow::Result<ExitCode> {
         Lq::Gpi { spec, rollouts, json } => {
             let mut spec = Spec::from_file(&super::resolve_input(&spec, "--spec")?)?;
             if let Some(r) = rollouts {
-                anyhow::ensure!(r >= 2, "--rollouts {r}: at least 2 (an interval needs a spread)");
                 spec.mc.rollouts = r;
             }
             let start = Instant::now();
@@ -53,6 +52,14 @@ pub fn run(cmd: Lq) -> anyhow::Result<ExitCode> {
             }
             Ok(exit_for(report.all_checks_pass))
         }
+    }
+}
+
+/// A clap value parser for a rollout count: an interval needs at least 2.
+fn at_least_two(s: &str) -> Result<usize, String> {
+    match super::positive(s)? {
+        1 => Err("must be at least 2 (an interval needs a spread)".into()),
+        n => Ok(n),
     }
 }
 
@@ -128,23 +135,31 @@ fn print_report(r: &GpiReport) {
             for (j, (exact, mc)) in q.q_sources.iter().zip(&q.q_sources_mc).enumerate() {
                 println!("    Q^π{j} = {exact:.4} exact, {} by rollouts", est(&Some(*mc)));
             }
+            let star = match q.q_star {
+                Some(v) => format!("{v:.4} exact, {} by rollouts", est(&q.q_star_mc)),
+                None => "—".into(),
+            };
             println!(
-                "    Q^GPI box {} | unboxed {} | max_j Q^πj {:.4} | Q* {} exact, {} by rollouts",
+                "    Q^GPI box {} | unboxed {} | max_j Q^πj {:.4} | Q* {star}",
                 est(&q.q_gpi_boxed),
                 est(&q.q_gpi_unboxed),
                 q.q_best_source,
-                opt(q.q_star),
-                est(&q.q_star_mc)
             );
-            println!(
-                "    GPI ≥ max_j Q^πj: box {}, unboxed {} | Q* − Q^GPI: box {} (bound holds {}), unboxed {} (bound holds {})",
+            let mut line = format!(
+                "    GPI ≥ max_j Q^πj: box {}, unboxed {}",
                 check(q.gpi_theorem_boxed),
-                check(q.gpi_theorem_unboxed),
-                opt(q.gap_boxed),
-                check(q.bound_holds_boxed),
-                opt(q.gap_unboxed),
-                check(q.bound_holds_unboxed)
+                check(q.gpi_theorem_unboxed)
             );
+            if q.q_star.is_some() {
+                line += &format!(
+                    " | Q* − Q^GPI: box {} (bound holds {}), unboxed {} (bound holds {})",
+                    opt(q.gap_boxed),
+                    check(q.bound_holds_boxed),
+                    opt(q.gap_unboxed),
+                    check(q.bound_holds_unboxed)
+                );
+            }
+            println!("{line}");
         }
         if r.m == 2 {
             println!(
