@@ -2,7 +2,8 @@
 //! ψ against forward propagation of the first and second moments, the greedy step against
 //! gradient ascent and a grid with projected-gradient refinement, the checks on
 //! configs/lq-example.toml, checks that can fail, and the command line.
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
+// The reference computations index matrices as the formulas do, on purpose.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::needless_range_loop)]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -76,8 +77,9 @@ fn psi_forward(sys: &System, k: &DMatrix<f64>, s: &[f64], a: &[f64]) -> Vec<f64>
     let x0: Vec<f64> = [s, a].concat();
     let mut total = expected_phi(&x0, &mul(&col(&x0), &tr(&col(&x0))));
     // s_1: mean A s + B a, second moment μμᵀ + Σ.
-    let mean1: Vec<f64> =
-        (0..n).map(|i| (0..n).map(|j| am[i][j] * s[j]).sum::<f64>() + (0..m).map(|j| bm[i][j] * a[j]).sum::<f64>()).collect();
+    let mean1: Vec<f64> = (0..n)
+        .map(|i| (0..n).map(|j| am[i][j] * s[j]).sum::<f64>() + (0..m).map(|j| bm[i][j] * a[j]).sum::<f64>())
+        .collect();
     let mut mu = col(&mean1);
     let mut ss = add(&mul(&mu, &tr(&mu)), &sig);
     // L = [I; −K], F = A − BK.
@@ -112,7 +114,12 @@ fn max_rel_err(a: &[f64], b: &[f64]) -> f64 {
 }
 
 fn points() -> Vec<([f64; 2], [f64; 2])> {
-    vec![([0.5, 0.0], [0.0, 0.0]), ([-0.3, 0.4], [0.2, -0.1]), ([1.5, -2.0], [3.0, 0.7]), ([0.0, 0.0], [-1.0, 1.0])]
+    vec![
+        ([0.5, 0.0], [0.0, 0.0]),
+        ([-0.3, 0.4], [0.2, -0.1]),
+        ([1.5, -2.0], [3.0, 0.7]),
+        ([0.0, 0.0], [-1.0, 1.0]),
+    ]
 }
 
 #[test]
@@ -160,7 +167,11 @@ fn riccati_q_star_equals_the_psi_of_its_gain() {
             let x = [s[0], s[1], a[0], a[1]];
             let via_psi: f64 = psi.at(&x).iter().zip(&t.w).map(|(p, w)| p * w).sum();
             let exact = sol.q_star.eval(&x);
-            assert!((via_psi - exact).abs() < 1e-9 * exact.abs().max(1.0), "{}: {via_psi} vs {exact}", t.name);
+            assert!(
+                (via_psi - exact).abs() < 1e-9 * exact.abs().max(1.0),
+                "{}: {via_psi} vs {exact}",
+                t.name
+            );
         }
     }
 }
@@ -183,7 +194,8 @@ fn gradient_ascent(c: f64, g: &[f64], h: &[f64]) -> (Vec<f64>, f64) {
             a[i] += grad[i] / lip;
         }
     }
-    let v = c + (0..m).map(|i| g[i] * a[i] + a[i] * (0..m).map(|j| h[i * m + j] * a[j]).sum::<f64>()).sum::<f64>();
+    let v = c
+        + (0..m).map(|i| g[i] * a[i] + a[i] * (0..m).map(|j| h[i * m + j] * a[j]).sum::<f64>()).sum::<f64>();
     (a, v)
 }
 
@@ -226,7 +238,8 @@ fn box_max_by_search(c: &[f64; 6]) -> f64 {
     for i in 0..n {
         for j in 0..n {
             let v = grid[i][j];
-            let neighbours = (i.saturating_sub(1)..(i + 2).min(n)).flat_map(|p| (j.saturating_sub(1)..(j + 2).min(n)).map(move |q| (p, q)));
+            let neighbours = (i.saturating_sub(1)..(i + 2).min(n))
+                .flat_map(|p| (j.saturating_sub(1)..(j + 2).min(n)).map(move |q| (p, q)));
             if neighbours.clone().any(|(p, q)| grid[p][q] > v) {
                 continue;
             }
@@ -256,7 +269,11 @@ fn the_box_step_matches_grid_search_with_projected_gradient_refinement() {
         // budget; the degenerate cases (zero curvature, singular H) are below.
         let curv = |rng: &mut ChaCha8Rng| {
             let x: f64 = rng.random_range(0.05..2.0);
-            if rng.random::<bool>() { x } else { -x }
+            if rng.random::<bool>() {
+                x
+            } else {
+                -x
+            }
         };
         let c = [
             rng.random_range(-1.0..1.0),
@@ -271,7 +288,11 @@ fn the_box_step_matches_grid_search_with_projected_gradient_refinement() {
             continue;
         }
         case += 1;
-        if c[3] < 0.0 && det > 0.0 { concave += 1 } else { other += 1 }
+        if c[3] < 0.0 && det > 0.0 {
+            concave += 1
+        } else {
+            other += 1
+        }
         let (a, v) = box_max_quadratic_2d(c);
         assert!(a[0].abs() <= 1.0 && a[1].abs() <= 1.0, "{c:?}: {a:?} outside the box");
         assert!((q2(&c, a) - v).abs() < 1e-12);
@@ -296,7 +317,10 @@ fn degenerate_quadratics_are_never_beaten_by_a_fine_grid() {
         assert!(a[0].abs() <= 1.0 && a[1].abs() <= 1.0);
         let n = 401;
         let at = |i: usize| -1.0 + 2.0 * i as f64 / (n - 1) as f64;
-        let grid = (0..n).flat_map(|i| (0..n).map(move |j| (i, j))).map(|(i, j)| q2(&c, [at(i), at(j)])).fold(f64::NEG_INFINITY, f64::max);
+        let grid = (0..n)
+            .flat_map(|i| (0..n).map(move |j| (i, j)))
+            .map(|(i, j)| q2(&c, [at(i), at(j)]))
+            .fold(f64::NEG_INFINITY, f64::max);
         assert!(v >= grid - 1e-12, "{c:?}: {v} below the grid's {grid}");
         assert!(v <= grid + 1e-4, "{c:?}: {v} far above the grid's {grid}");
     }
@@ -323,7 +347,10 @@ fn the_bound_and_the_gpi_theorem_hold_on_every_example_test_task() {
         }
     }
     assert_eq!(report.tests.iter().filter(|t| t.lqr).count(), 2);
-    assert!(report.tests.iter().any(|t| t.unboxed_refused.is_some()), "the force-bonus task is refused unboxed");
+    assert!(
+        report.tests.iter().any(|t| t.unboxed_refused.is_some()),
+        "the force-bonus task is refused unboxed"
+    );
     assert!(report.all_checks_pass);
 }
 
@@ -382,16 +409,32 @@ fn bad_specs_are_refused_naming_the_field() {
     let cases = [
         ("gamma = 0.9", "gamma = 1.0", "gamma: 1 is outside (0, 1)"),
         ("gamma = 0.9", "gamma = nan", "gamma: NaN is outside (0, 1)"),
-        ("A = [[1.0, 0.1], [0.0, 0.9]]", "A = [[1.0, 0.1, 0.0], [0.0, 0.9, 0.0]]", "system.A: is 2 × 3; A must be square"),
-        ("B = [[0.0, 0.1], [0.1, 0.0]]", "B = [[0.0, 0.1], [0.1, 0.0], [0.0, 0.0]]", "system.B: has 3 rows, expected 2"),
+        (
+            "A = [[1.0, 0.1], [0.0, 0.9]]",
+            "A = [[1.0, 0.1, 0.0], [0.0, 0.9, 0.0]]",
+            "system.A: is 2 × 3; A must be square",
+        ),
+        (
+            "B = [[0.0, 0.1], [0.1, 0.0]]",
+            "B = [[0.0, 0.1], [0.1, 0.0], [0.0, 0.0]]",
+            "system.B: has 3 rows, expected 2",
+        ),
         ("noise_cov = [[1e-4, 0.0]", "noise_cov = [[nan, 0.0]", "system.noise_cov[0][0]: NaN is not finite"),
-        ("noise_cov = [[1e-4, 0.0]", "noise_cov = [[-1e-4, 0.0]", "system.noise_cov: is not positive semi-definite"),
+        (
+            "noise_cov = [[1e-4, 0.0]",
+            "noise_cov = [[-1e-4, 0.0]",
+            "system.noise_cov: is not positive semi-definite",
+        ),
         (
             "Q = [[1.0, 0.0], [0.0, 0.0]]\nR = [[1.0, 0.0], [0.0, 1.0]]",
             "K = [[0.0, -2.0], [0.0, 0.0]]",
             "source[0].K: the closed loop A − BK has γ·ρ(A − BK)² = 1.089000 ≥ 1",
         ),
-        ("R = [[2.0, 0.0], [0.0, 0.5]]", "R = [[2.0, 0.0], [0.0, 0.0]]", "source[2].R: is not positive definite"),
+        (
+            "R = [[2.0, 0.0], [0.0, 0.5]]",
+            "R = [[2.0, 0.0], [0.0, 0.0]]",
+            "source[2].R: is not positive definite",
+        ),
         ("w = [-0.09, 0.6, 0.0,", "w = [0.6, 0.0,", "test[2].w: has 14 entries, expected 15"),
         ("rollouts = 1000", "rollouts = 1", "rollouts: 1 is below 2"),
         ("rollouts = 1000", "rollout = 1000", "unknown field `rollout`"),

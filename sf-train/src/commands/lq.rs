@@ -127,10 +127,20 @@ fn print_report(r: &GpiReport) {
         for q in &t.queries {
             println!("  at s = {}, a = {}:", vec(&q.s), vec(&q.a));
             if let Some(g) = &q.gpi_action_boxed {
-                println!("    GPI action on [−1,1]²: {} (source {}, max_j Q_j = {:.4})", vec(&g.a), g.source, g.value);
+                println!(
+                    "    GPI action on [−1,1]²: {} (source {}, max_j Q_j = {:.4})",
+                    vec(&g.a),
+                    g.source,
+                    g.value
+                );
             }
             if let Some(g) = &q.gpi_action_unboxed {
-                println!("    GPI action unboxed:    {} (source {}, max_j Q_j = {:.4})", vec(&g.a), g.source, g.value);
+                println!(
+                    "    GPI action unboxed:    {} (source {}, max_j Q_j = {:.4})",
+                    vec(&g.a),
+                    g.source,
+                    g.value
+                );
             }
             for (j, (exact, mc)) in q.q_sources.iter().zip(&q.q_sources_mc).enumerate() {
                 println!("    Q^π{j} = {exact:.4} exact, {} by rollouts", est(&Some(*mc)));

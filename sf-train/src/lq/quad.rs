@@ -124,10 +124,7 @@ impl QuadForm {
         let mut v = self.c;
         for i in 0..p {
             v += self.l[i] * x[i];
-            let mut row = 0.0;
-            for j in 0..p {
-                row += self.m[(i, j)] * x[j];
-            }
+            let row: f64 = x.iter().enumerate().map(|(j, xj)| self.m[(i, j)] * xj).sum();
             v += x[i] * row;
         }
         v
@@ -194,11 +191,8 @@ impl ActionFamily {
     pub fn linear(&self, s: &[f64], out: &mut [f64]) {
         let n = self.n;
         for (i, o) in out.iter_mut().enumerate().take(self.m) {
-            let mut v = self.l_a[i];
-            for j in 0..n {
-                v += 2.0 * self.m_as[i * n + j] * s[j];
-            }
-            *o = v;
+            let row = &self.m_as[i * n..(i + 1) * n];
+            *o = self.l_a[i] + 2.0 * row.iter().zip(s).map(|(a, b)| a * b).sum::<f64>();
         }
     }
 
@@ -245,7 +239,12 @@ mod tests {
         let c = fam.coeffs_2d(&s);
         for a in [[0.0, 0.0], [0.5, -0.3], [-1.0, 1.0]] {
             let want = q.eval(&[s[0], s[1], a[0], a[1]]);
-            let got = c[0] + c[1] * a[0] + c[2] * a[1] + c[3] * a[0] * a[0] + c[4] * a[0] * a[1] + c[5] * a[1] * a[1];
+            let got = c[0]
+                + c[1] * a[0]
+                + c[2] * a[1]
+                + c[3] * a[0] * a[0]
+                + c[4] * a[0] * a[1]
+                + c[5] * a[1] * a[1];
             assert!((want - got).abs() < 1e-12, "{want} vs {got}");
         }
     }

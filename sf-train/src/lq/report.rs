@@ -191,7 +191,11 @@ pub fn gpi_report(spec: &Spec, mut progress: impl FnMut(usize, usize)) -> Result
             psi: spec
                 .queries
                 .iter()
-                .map(|q| PsiAt { s: q.s.clone(), a: q.a.clone(), psi: psi.at(&[q.s.clone(), q.a.clone()].concat()) })
+                .map(|q| PsiAt {
+                    s: q.s.clone(),
+                    a: q.a.clone(),
+                    psi: psi.at(&[q.s.clone(), q.a.clone()].concat()),
+                })
                 .collect(),
         })
         .collect();
@@ -214,8 +218,7 @@ pub fn gpi_report(spec: &Spec, mut progress: impl FnMut(usize, usize)) -> Result
             let run = |policy: Policy<'_>, watch: &[DMatrix<f64>]| {
                 measure(sys, &reward, policy, &q.s, &q.a, &mc, watch).ok()
             };
-            let measured: Vec<Measured> =
-                gains.iter().filter_map(|k| run(Policy::Linear(k), &[])).collect();
+            let measured: Vec<Measured> = gains.iter().filter_map(|k| run(Policy::Linear(k), &[])).collect();
             let q_gpi_boxed = if m == 2 { run(Policy::GpiBoxed(&families), &gains) } else { None };
             let q_gpi_unboxed =
                 if unboxed_refused.is_none() { run(Policy::GpiUnboxed(&families), &[]) } else { None };
@@ -231,7 +234,11 @@ pub fn gpi_report(spec: &Spec, mut progress: impl FnMut(usize, usize)) -> Result
                 gpi_action_unboxed: gpi_unboxed(&families, &q.s).ok(),
                 q_best_source: q_sources.iter().copied().fold(f64::NEG_INFINITY, f64::max),
                 q_sources_mc: measured.iter().map(|mm| mm.value).collect(),
-                q_sources_in_interval: measured.iter().zip(&q_sources).map(|(mm, &v)| mm.value.contains(v)).collect(),
+                q_sources_in_interval: measured
+                    .iter()
+                    .zip(&q_sources)
+                    .map(|(mm, &v)| mm.value.contains(v))
+                    .collect(),
                 q_sources,
                 q_gpi_boxed: q_gpi_boxed.as_ref().map(|mm| mm.value),
                 q_gpi_unboxed: q_gpi_unboxed.as_ref().map(|mm| mm.value),
@@ -266,8 +273,11 @@ pub fn gpi_report(spec: &Spec, mut progress: impl FnMut(usize, usize)) -> Result
         });
         progress(ti + 1, spec.tests.len());
     }
-    let tests: Vec<TestReport> =
-        partial.into_iter().zip(spec.tests.iter()).map(|(t, task)| finish(t, task, sys.gamma, phi_max)).collect();
+    let tests: Vec<TestReport> = partial
+        .into_iter()
+        .zip(spec.tests.iter())
+        .map(|(t, task)| finish(t, task, sys.gamma, phi_max))
+        .collect();
     let all_checks_pass = tests.iter().all(|t| t.checks_pass);
     Ok(GpiReport {
         n,
@@ -310,4 +320,3 @@ pub fn finish(mut t: TestReport, task: &Task, gamma: f64, phi_max: f64) -> TestR
     t.checks_pass = ok;
     t
 }
-

@@ -166,7 +166,8 @@ mod tests {
         let s = [0.7, -0.4];
         let c = fam.coeffs_2d(&s);
         // ∇_a q = 0 at a = −K s.
-        let a = [-(sol.k[(0, 0)] * s[0] + sol.k[(0, 1)] * s[1]), -(sol.k[(1, 0)] * s[0] + sol.k[(1, 1)] * s[1])];
+        let a =
+            [-(sol.k[(0, 0)] * s[0] + sol.k[(0, 1)] * s[1]), -(sol.k[(1, 0)] * s[0] + sol.k[(1, 1)] * s[1])];
         let g1 = c[1] + 2.0 * c[3] * a[0] + c[4] * a[1];
         let g2 = c[2] + c[4] * a[0] + 2.0 * c[5] * a[1];
         assert!(g1.abs() < 1e-12 && g2.abs() < 1e-12, "{g1} {g2}");

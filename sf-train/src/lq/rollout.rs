@@ -131,7 +131,8 @@ pub fn measure(
     };
     let watch: Vec<Vec<f64>> = watch.iter().map(row_major).collect();
     let mut rng = ChaCha8Rng::seed_from_u64(mc.seed);
-    let (mut s, mut act, mut x, mut z, mut next) = (vec![0.0; n], vec![0.0; m], vec![0.0; n + m], vec![0.0; n], vec![0.0; n]);
+    let (mut s, mut act, mut x, mut z, mut next) =
+        (vec![0.0; n], vec![0.0; m], vec![0.0; n + m], vec![0.0; n], vec![0.0; n]);
     let mut wa = vec![0.0; m];
     let mut returns = Vec::with_capacity(mc.rollouts);
     let (mut phi_max, mut outside) = (0.0f64, 0usize);

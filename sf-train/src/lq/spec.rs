@@ -230,7 +230,9 @@ impl Check<'_> {
     fn psd(&self, field: &str, m: &DMatrix<f64>, what: &str) -> Result<(), SpecError> {
         let low = Self::min_eigen(m);
         if low < -1e-12 * (1.0 + m.amax()) {
-            return Err(self.bad(field, format!("is not positive semi-definite{what} (eigenvalue {low:.3e})")));
+            return Err(
+                self.bad(field, format!("is not positive semi-definite{what} (eigenvalue {low:.3e})"))
+            );
         }
         Ok(())
     }
@@ -277,14 +279,17 @@ impl Spec {
     /// Reads and validates a spec file.
     pub fn from_file(path: &Path) -> Result<Spec, SpecError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| SpecError::Io { path: p.clone(), source })?;
+        let text =
+            std::fs::read_to_string(path).map_err(|source| SpecError::Io { path: p.clone(), source })?;
         Self::parse(&text, &p)
     }
 
     /// Parses and validates spec text; `path` names it in messages.
     pub fn parse(text: &str, path: &str) -> Result<Spec, SpecError> {
-        let f: SpecFile = toml::from_str(text)
-            .map_err(|e| SpecError::Parse { path: path.to_string(), message: e.to_string().trim().to_string() })?;
+        let f: SpecFile = toml::from_str(text).map_err(|e| SpecError::Parse {
+            path: path.to_string(),
+            message: e.to_string().trim().to_string(),
+        })?;
         let c = Check { path };
         if !(f.gamma.is_finite() && f.gamma > 0.0 && f.gamma < 1.0) {
             return Err(c.bad("gamma", format!("{} is outside (0, 1)", f.gamma)));
@@ -335,13 +340,15 @@ impl Spec {
                     if t.q.is_some() || t.r.is_some() || t.n.is_some() {
                         return Err(c.bad(at, "give either K or an LQR task (Q, R, N), not both"));
                     }
-                    let k = c.matrix(&format!("{at}.K"), k, Some((m, "m, the columns of B")), Some((n, "n")))?;
+                    let k =
+                        c.matrix(&format!("{at}.K"), k, Some((m, "m, the columns of B")), Some((n, "n")))?;
                     system.check_policy(&k).map_err(|e| c.bad(format!("{at}.K"), e.to_string()))?;
                     Source { name, k, task: None }
                 }
                 None => {
                     let task = c.lqr_task(&at, name.clone(), t, &system)?;
-                    let k = task.lqr.as_ref().map(|(_, s)| s.k.clone()).unwrap_or_else(|| DMatrix::zeros(m, n));
+                    let k =
+                        task.lqr.as_ref().map(|(_, s)| s.k.clone()).unwrap_or_else(|| DMatrix::zeros(m, n));
                     Source { name, k, task: Some(task) }
                 }
             };
