@@ -205,6 +205,7 @@ pub fn gpi_report(spec: &Spec, mut progress: impl FnMut(usize, usize)) -> Result
         let reward = QuadForm::from_w(&task.w, p);
         let q_forms: Vec<QuadForm> = psis.iter().map(|psi| psi.q(&task.w)).collect();
         let families: Vec<ActionFamily> = q_forms.iter().map(|q| q.in_action(n)).collect();
+        // The Hessian in a does not depend on s, so one state decides for all.
         let unboxed_refused = spec
             .queries
             .first()
@@ -295,8 +296,7 @@ pub fn gpi_report(spec: &Spec, mut progress: impl FnMut(usize, usize)) -> Result
 }
 
 /// Fills in a test report's bound and checks once φ_max is known.
-pub fn finish(mut t: TestReport, task: &Task, gamma: f64, phi_max: f64) -> TestReport {
-    debug_assert_eq!(t.w.len(), task.w.len());
+fn finish(mut t: TestReport, task: &Task, gamma: f64, phi_max: f64) -> TestReport {
     t.bound = match (task.lqr.is_some(), t.min_distance) {
         (true, Some(d)) => Some(transfer_bound(gamma, phi_max, d, 0.0)),
         _ => None,
