@@ -499,3 +499,17 @@ fn json_output_parses_and_has_the_documented_fields() {
     assert!(tests[3]["queries"][0]["gpi_action_unboxed"].is_null());
     assert!(String::from_utf8_lossy(&out.stderr).contains("rollouts × 263 steps"));
 }
+
+#[test]
+fn a_start_state_outside_the_region_fails_a_check_with_exit_3() {
+    // From s0 = (6, 0) the source gains act outside [−1, 1]², so the box GPI theorem's premise
+    // fails, and the command says so with the exit status of a failed check.
+    let text = example_text().replacen("s = [0.5, 0.0]", "s = [6.0, 0.0]", 1);
+    let path = tmp("far.toml", &text);
+    let out = run(&["lq", "gpi", "--spec", path.to_str().unwrap(), "--rollouts", "5", "--json"]);
+    assert_eq!(out.status.code(), Some(3), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["all_checks_pass"], false);
+    assert!(v["tests"][0]["sources_outside_box"].as_u64().unwrap() > 0);
+    assert_eq!(v["tests"][0]["checks_pass"], false);
+}
