@@ -71,6 +71,15 @@ fn fold_dueling(adv: &DenseF32, value: &DenseF32, actions: usize) -> DenseF32 {
 }
 
 impl SfPolicy {
+    /// An untrained network of `shape`, its weights drawn from `seed` as training starts them
+    /// ([`super::net::seeded_init`]): for tests of the device path that need no learning.
+    pub fn untrained(shape: &NetShape, seed: u64) -> anyhow::Result<SfPolicy> {
+        let vars = VarMap::new();
+        super::net::SfNet::new(&vars, shape.clone())?;
+        super::net::seeded_init(&vars, seed)?;
+        SfPolicy::from_vars(&vars, shape)
+    }
+
     /// Copies the weights out of a var map. Dueling heads are folded into the equivalent plain
     /// heads (see [`Head::Dueling`]), so the result is always plain.
     pub fn from_vars(vars: &VarMap, shape: &NetShape) -> anyhow::Result<SfPolicy> {
@@ -191,6 +200,31 @@ pub fn gpi_value(
     action: usize,
 ) -> f64 {
     policies.map(|j| q_of(psi, actions, features, w, j, action)).fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// The coefficients of `Q_j(s, a) = ψ̂_j(s, a)ᵀ w` in the quadratic action basis, from a
+/// continuous network's flat ψ (whose "actions" are the 6 basis functions).
+pub fn box_coefficients(psi: &[f32], features: usize, w: &[f64], j: usize) -> [f64; 6] {
+    std::array::from_fn(|k| q_of(psi, 6, features, w, j, k))
+}
+
+/// The continuous GPI step in f64: `(policy, action, q)` of `argmax_{a ∈ [−1,1]²} max_j Q_j(s, a)`,
+/// each policy's box maximum exact ([`crate::lq::greedy::box_max_quadratic_2d`]); ties to the
+/// lowest policy.
+pub fn gpi_box(
+    psi: &[f32],
+    features: usize,
+    w: &[f64],
+    policies: impl Iterator<Item = usize>,
+) -> (usize, [f64; 2], f64) {
+    let mut best = (0, [0.0; 2], f64::NEG_INFINITY);
+    for j in policies {
+        let (a, q) = crate::lq::greedy::box_max_quadratic_2d(box_coefficients(psi, features, w, j));
+        if q > best.2 {
+            best = (j, a, q);
+        }
+    }
+    best
 }
 
 /// `Q_j(a) = ψ̂_j(a)ᵀ w` for the listed policies: `(policy, action, q)` of the GPI argmax, ties to

@@ -7,12 +7,14 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::deep::policy::{gpi_argmax, SfPolicy};
+use crate::deep::config::ActionSpace;
+use crate::deep::policy::{gpi_argmax, gpi_box, SfPolicy};
 use crate::env::Env;
 use crate::reacher::config::{ReacherConfig, ACTIONS, FEATURES};
 use crate::reacher::env::{Observation, Reacher};
 
 /// `n` observations from episodes that cycle through `tasks`, acting by GPI over all policies
+/// (over the action box for a continuous network, exploring uniformly in it)
 /// (sources `sources`; a universal network over `C = {w} ∪ sources`, [`super::gpi_view`]) with
 /// probability 1 − ε. Episode `k` starts from `reset(seed_base ^ k)`.
 pub fn rollout_states(
@@ -39,12 +41,25 @@ pub fn rollout_states(
         let mut obs = env.reset(seed_base ^ episode.wrapping_mul(0x9E37_79B9));
         loop {
             out.push(obs);
-            let act = if rng.random::<f64>() < epsilon {
-                rng.random_range(0..ACTIONS)
-            } else {
-                gpi_argmax(&view.psi(&obs), a, d, w, 0..view.blocks()).1
+            let explore = rng.random::<f64>() < epsilon;
+            let (next, done) = match policy.shape.action_space {
+                ActionSpace::Discrete => {
+                    let act = if explore {
+                        rng.random_range(0..ACTIONS)
+                    } else {
+                        gpi_argmax(&view.psi(&obs), a, d, w, 0..view.blocks()).1
+                    };
+                    env.step(act, &mut phi)
+                }
+                ActionSpace::Continuous => {
+                    let act = if explore {
+                        [rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0)]
+                    } else {
+                        gpi_box(&view.psi(&obs), d, w, 0..view.blocks()).1
+                    };
+                    env.step_continuous(act, &mut phi)?
+                }
             };
-            let (next, done) = env.step(act, &mut phi);
             if done || out.len() >= n {
                 break;
             }
