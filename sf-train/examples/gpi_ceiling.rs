@@ -24,9 +24,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use sf_train::deep::eval::{episode_return, eval_seed};
+use sf_train::deep::method::one_hot;
 use sf_train::deep::policy::{gpi_argmax, q_of, SfPolicy};
 use sf_train::deep::results::load_policy;
-use sf_train::deep::sfdqn::one_hot;
 use sf_train::env::Env;
 use sf_train::reacher::config::{ACTIONS, FEATURES, TEST_TARGETS};
 use sf_train::reacher::env::Reacher;

@@ -35,9 +35,9 @@ use std::sync::Mutex;
 
 use serde_json::json;
 use sf_train::deep::eval::{episode_return, eval_seed};
+use sf_train::deep::method::one_hot;
 use sf_train::deep::policy::{gpi_argmax, SfPolicy};
 use sf_train::deep::results::load_policy;
-use sf_train::deep::sfdqn::one_hot;
 use sf_train::deep::usfa::candidates;
 use sf_train::env::Env;
 use sf_train::reacher::config::{ReacherConfig, ACTIONS, FEATURES, TEST_TARGETS};

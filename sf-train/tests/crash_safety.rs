@@ -8,7 +8,8 @@ use std::time::{Duration, Instant};
 
 use sf_train::deep::checkpoint::{read_meta, resolve};
 use sf_train::deep::config::TrainConfig;
-use sf_train::deep::sfdqn::{Objective, Trainer};
+use sf_train::deep::method::Objective;
+use sf_train::deep::trainer::Trainer;
 
 fn run_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("sf-crash-{}-{name}", std::process::id()));

@@ -7,8 +7,10 @@ use std::process::Command;
 
 use sf_train::deep::checkpoint::{read_meta, resolve, REPLAY_FILE};
 use sf_train::deep::config::{ConfigError, Head, TrainConfig};
+use sf_train::deep::method::{one_hot, Objective};
 use sf_train::deep::results::{collect, load_policy};
-use sf_train::deep::sfdqn::{one_hot, Objective, Settle, Trainer};
+use sf_train::deep::sfdqn::Settle;
+use sf_train::deep::trainer::Trainer;
 
 fn tiny() -> TrainConfig {
     TrainConfig {

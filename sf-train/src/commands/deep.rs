@@ -6,7 +6,9 @@ use std::process::ExitCode;
 use anyhow::Context;
 use sf_train::deep::config::{Backend, TrainConfig};
 use sf_train::deep::eval::evaluate;
-use sf_train::deep::sfdqn::{one_hot, Objective, Settle, Trainer};
+use sf_train::deep::method::{one_hot, Objective};
+use sf_train::deep::sfdqn::Settle;
+use sf_train::deep::trainer::Trainer;
 use sf_train::reacher::config::{FEATURES, TEST_TARGETS};
 
 use super::progress::{loss, Progress};

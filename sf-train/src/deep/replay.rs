@@ -11,6 +11,7 @@ use anyhow::Context;
 use candle_core::{DType, Device, Tensor};
 use rand::Rng;
 
+use super::method::Action;
 use crate::reacher::config::OBS_DIM;
 
 /// Ring buffer of `(s, a, φ, s')`. Reacher episodes end only by the time limit, so every
@@ -65,7 +66,8 @@ impl Replay {
     }
 
     /// Adds a transition, overwriting the oldest when full.
-    pub fn push(&mut self, obs: &[f64; OBS_DIM], action: usize, phi: &[f64], next_obs: &[f64; OBS_DIM]) {
+    pub fn push(&mut self, obs: &[f64; OBS_DIM], action: Action, phi: &[f64], next_obs: &[f64; OBS_DIM]) {
+        let Action::Index(action) = action;
         let d = self.features;
         let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
         if self.len < self.cap {
@@ -194,7 +196,7 @@ mod tests {
         let mut r = Replay::new(cap, 3);
         for i in 0..n {
             let x = i as f64;
-            r.push(&[x; OBS_DIM], i % 9, &[x, -x, 0.5 * x], &[x + 1.0; OBS_DIM]);
+            r.push(&[x; OBS_DIM], Action::Index(i % 9), &[x, -x, 0.5 * x], &[x + 1.0; OBS_DIM]);
         }
         r
     }

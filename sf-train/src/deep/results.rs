@@ -9,9 +9,9 @@ use serde::{Deserialize, Serialize};
 use super::checkpoint::{read_meta, resolve};
 use super::config::check_epsilon;
 use super::eval::{evaluate, mean_return};
+use super::method::one_hot;
 use super::net::SfNet;
 use super::policy::{gpi_argmax, SfPolicy};
-use super::sfdqn::one_hot;
 use crate::reacher::config::{ACTIONS, TEST_TARGETS};
 
 /// Loads a checkpoint's f32 policy and metadata.

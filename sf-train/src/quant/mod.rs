@@ -47,9 +47,9 @@ use std::path::Path;
 use rand::SeedableRng;
 
 use crate::deep::checkpoint::Meta;
+use crate::deep::method::one_hot;
 use crate::deep::policy::SfPolicy;
 use crate::deep::results::load_policy;
-use crate::deep::sfdqn::one_hot;
 use crate::reacher::config::TEST_TARGETS;
 use crate::reacher::env::Observation;
 
