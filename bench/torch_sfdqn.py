@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""The PyTorch twin of sf-train's SF-DQN update (sf-train/src/deep/sfdqn.rs), for
+"""The PyTorch twin of sf-train's SF-DQN update (sf-train/src/deep/sfdqn.rs,
+its targets, and sf-train/src/deep/learner.rs, the step), for
 bench/train_speed.sh.
 
 The same network (a ReLU trunk, one linear head of A*d outputs per policy, the heads of all

@@ -25,10 +25,10 @@
 //! What differs from candle is the summation order inside dot products and matrix products (and
 //! FMA where the CPU has it), so the weights agree to rounding, not bit for bit: after 1000
 //! updates across task changes and target syncs the largest weight difference is ~2e-6 (the
-//! tests in `sfdqn.rs` allow 2e-5). Over a whole run such differences grow as in any chaotic
-//! training, so a long run's checkpoint is not candle's, only as good. The candle path stays as
-//! the reference (`backend = "candle"`) and is what dueling heads and double targets use; this
-//! module does not implement them.
+//! tests in `sfdqn/tests.rs` allow 2e-5). Over a whole run such differences grow as in any
+//! chaotic training, so a long run's checkpoint is not candle's, only as good. The candle path
+//! stays as the reference (`backend = "candle"`) and is what dueling heads and double targets
+//! use; this module does not implement them.
 //!
 //! Layout: parameters live in one flat vector, policy by policy, so the active ones are a
 //! prefix. Trunk weights are stored transposed (`[in][out]`) because the batched trunk products
