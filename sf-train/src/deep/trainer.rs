@@ -25,6 +25,11 @@ use crate::env::Env;
 use crate::reacher::config::FEATURES;
 use crate::reacher::env::{Observation, Reacher};
 
+mod offline;
+
+#[cfg(test)]
+pub(crate) use offline::random_replay;
+
 /// Training stopped on a NaN or infinity.
 #[derive(Debug, thiserror::Error)]
 #[error("non-finite {what} at environment step {step} (update {update}); training stopped, the last good checkpoint is kept{}", .kept.as_ref().map(|p| format!(" at {}", p.display())).unwrap_or_default())]
@@ -321,11 +326,6 @@ fn step(env: &mut Reacher, a: Action, phi: &mut [f64; FEATURES]) -> (Observation
         Action::Index(i) => env.step(i, phi),
     }
 }
-
-mod offline;
-
-#[cfg(test)]
-pub(crate) use offline::random_replay;
 
 /// The seed of the episode that starts after `step` environment steps of a run.
 pub fn episode_seed(seed: u64, step: u64) -> u64 {

@@ -17,9 +17,10 @@ use crate::reacher::env::{Observation, Reacher};
 use {crate::deep::config::TrainConfig, rand::SeedableRng};
 
 impl Trainer {
-    /// Settles a finished run (see [`Settling`](crate::deep::sfdqn::Settling)): `updates` more updates on its
-    /// replay buffer with `targets`' bootstrap policies, every policy on every step, the rate
-    /// falling linearly from `lr` to 0, no environment step. `progress` gets the count of
+    /// Settles a finished run (see [`Settling`](crate::deep::sfdqn::Settling)): `updates` more
+    /// updates on its replay buffer with `targets`' bootstrap policies, every policy on every
+    /// step, the rate falling linearly from `lr` to 0, no environment step. A method without
+    /// fixed source policies refuses first, with its reason. `progress` gets the count of
     /// settling updates done and the loss.
     pub fn settle(
         &mut self,
