@@ -104,8 +104,8 @@ pub struct Update<'a> {
     pub rng: &'a mut ChaCha8Rng,
 }
 
-/// A loss (or weights) that are not finite; the method raises it before stepping and the loop
-/// turns it into [`NonFinite`](super::trainer::NonFinite) with the run's position.
+/// A loss that is not finite: the method raises it instead of stepping, and the loop turns it
+/// into [`NonFinite`](super::trainer::NonFinite) with the run's position and surviving checkpoint.
 #[derive(Debug, thiserror::Error)]
 #[error("non-finite {0}")]
 pub struct NotFinite(pub &'static str);
