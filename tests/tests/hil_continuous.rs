@@ -14,7 +14,7 @@ use std::time::Duration;
 use sf_train::deep::config::{ActionSpace, Head, Layout};
 use sf_train::deep::net::NetShape;
 use sf_train::deep::policy::SfPolicy;
-use sf_train::deep::sfdqn::one_hot;
+use sf_train::deep::method::one_hot;
 use sf_train::hil::image::Slot;
 use sf_train::hil::{firmware_for_blob, run, Board, HilOptions};
 use sf_train::quant::calib::{calibration_seed, held_out_seed, rollout_states};
