@@ -224,7 +224,7 @@ fn check_continuous(model: &Model<'_>, w: &[i16], obs: &[i16], state: u32) {
             model.decide_continuous(input, &task, &mut scratch)
         };
         let mut expected: Result<Option<(usize, sf_infer::action_box::BoxMax)>, Error> = Ok(None);
-        let mut upper = i128::MIN;
+        let mut upper = i64::MIN;
         for j in 0..p {
             let mut c = [0i64; COEFFICIENTS];
             if use_fold {
@@ -247,7 +247,7 @@ fn check_continuous(model: &Model<'_>, w: &[i16], obs: &[i16], state: u32) {
             (Ok(dec), Ok(Some((j, m)))) => {
                 assert_eq!((usize::from(dec.policy), dec.action), (j, m.action));
                 assert!(dec.action.iter().all(|&a| (-ONE..=ONE).contains(&i32::from(a))));
-                assert!(dec.eps_argmax >= 0 && i128::from(dec.eps_argmax) << FINE_BITS >= upper - m.value);
+                assert!(dec.eps_argmax >= 0 && dec.eps_argmax << FINE_BITS >= upper - m.value);
             }
             (Err(e), Err(want)) => assert_eq!(e, want),
             (got, want) => panic!("decision {got:?} against the coefficients' {want:?}"),

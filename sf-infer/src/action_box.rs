@@ -14,30 +14,44 @@
 //! with no iteration and no tolerance.
 //!
 //! # Fixed point
-//! Actions are Q14 (`±16384` is `±1`, so the corners are exact). A candidate that is a
-//! quotient (an edge vertex or the critical point) is rounded to the nearest Q14 value. Values
-//! are compared in *fine units*, `2^-28` Q-LSB, where `q` at a Q14 point is an exact integer:
+//! Actions are Q12 (`±4096` is `±1`, so the corners are exact). A candidate that is a quotient
+//! (an edge vertex or the critical point) is rounded to the nearest Q12 value. Values are
+//! compared in *fine units*, `2^-24` Q-LSB, where `q` at a Q12 point is an exact integer:
 //!
 //! ```text
-//! V(x, y) = c0·2^28 + (c1·x + c2·y)·2^14 + c3·x² + c4·x·y + c5·y²        (exact, i128)
+//! V(x, y) = c0·2^24 + (c1·x + c2·y)·2^12 + c3·x² + c4·x·y + c5·y²        (exact, i64)
 //! ```
 //!
+//! Everything is `i64`, which the Cortex-M0 multiplies in a few instructions: 128-bit
+//! arithmetic would cost it about 12 KiB of flash for the library routines. So the *search*
+//! (which candidates, where they are) runs on the coefficients rounded to 23 bits,
+//! `c'_k = round(c_k / 2^s)` with the smallest such shift s, where every product fits; each
+//! candidate found is then *evaluated* exactly, with the full coefficients.
+//!
 //! # The certificate
-//! Rounding moves a candidate by at most ½ Q14 LSB per coordinate, `δ`. At an edge vertex the
+//! Rounding moves a candidate by at most ½ Q12 LSB per coordinate, `δ`. At an edge vertex the
 //! quadratic is flat to first order, so the value lost is exactly `|α|·δ²` (α the edge's x² or
 //! y² coefficient), computed from the division's remainder; at the critical point it is
 //! `½·δᵀ(−H)δ ≤ (|c3| + |c4| + |c5|)/4` fine units, or 0 when the division is exact. Corners
-//! lose nothing. The true maximum over the box is therefore at most
-//! `U = max over candidates of (V(rounded) + its loss bound)`, and the chosen action's exact value
-//! is `V*`. [`BoxMax::eps_argmax`] is `U − V*` in fine units, so
+//! lose nothing. For the rounded coefficients, the maximum over the box is therefore at most
+//! `U' = max over candidates of (V'(rounded) + its loss bound)`. On the box `|B_k(a)| ≤ 1`, so
+//! rounding the coefficients moves q by at most `Σ_k |c_k − 2^s·c'_k| ≤ 3·2^s` Q-LSBs, and
+//!
+//! ```text
+//! max_{a ∈ box} q(a) ≤ U = 2^s·U' + 3·2^s·2^24     (the last term only when s > 0)
+//! ```
+//!
+//! The chosen action is the candidate with the largest exact value `V*`, and
+//! [`BoxMax::eps_argmax`] is `U − V*` in fine units, so
 //! `q(a_chosen) ≥ max_{a ∈ box} q(a) − eps_argmax` holds for the quadratic with these
-//! coefficients — computed per decision, not assumed.
+//! coefficients — computed per decision, not assumed. With coefficients below `2^23` Q-LSBs
+//! (s = 0) the search is exact and only the rounding of the point remains.
 //!
 //! # Range
-//! Coefficients must satisfy `|c_k| < 2^47` ([`MAX_COEFFICIENT`]): then every product above fits
-//! an `i128` with room to spare. A folded head never comes close (`2^47` Q-LSBs is `2^23` in
-//! value at 24 fractional bits); a coefficient beyond it is refused with
-//! [`Error::CoefficientOutOfRange`], never clamped.
+//! Coefficients must satisfy `|c_k| < 2^34` ([`MAX_COEFFICIENT`]): then the exact value fits an
+//! `i64`. That is `2^10` in value at 24 fractional bits, about 50 times the largest Q of the
+//! reacher; a coefficient beyond it is refused with [`Error::CoefficientOutOfRange`], never
+//! clamped.
 
 use crate::error::{Error, Result};
 
@@ -45,46 +59,49 @@ use crate::error::{Error, Result};
 pub const COEFFICIENTS: usize = 6;
 /// The dimension of the action box.
 pub const ACTION_DIMS: usize = 2;
-/// Fractional bits of an action: `ONE` = 2^14 is 1.0.
-pub const ACTION_FRAC_BITS: u32 = 14;
-/// The Q14 value of 1.0, the box's upper corner.
+/// Fractional bits of an action: `ONE` = 2^12 is 1.0.
+pub const ACTION_FRAC_BITS: u32 = 12;
+/// The Q12 value of 1.0, the box's upper corner.
 pub const ONE: i32 = 1 << ACTION_FRAC_BITS;
 /// Fractional bits of a fine unit below a Q-LSB: `2·ACTION_FRAC_BITS`.
 pub const FINE_BITS: u32 = 2 * ACTION_FRAC_BITS;
 /// The largest coefficient magnitude (exclusive) that [`maximize`] accepts.
-pub const MAX_COEFFICIENT: i64 = 1 << 47;
+pub const MAX_COEFFICIENT: i64 = 1 << 34;
 /// The most candidates one maximization evaluates: 4 corners, 4 edge vertices, 1 critical point.
 pub const MAX_CANDIDATES: usize = 9;
+/// Bits of the rounded coefficients the search runs on: every product below fits an `i64`
+/// (the largest, the critical point's numerator, is under `2^60`).
+const SEARCH_BITS: u32 = 23;
 
 /// The maximum of one policy's quadratic over the box.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BoxMax {
-    /// The chosen action, Q14 per dimension, each in `[−ONE, ONE]`.
+    /// The chosen action, Q12 per dimension, each in `[−ONE, ONE]`.
     pub action: [i16; ACTION_DIMS],
-    /// `V` at the chosen action, exact, in fine units (`2^-28` Q-LSB).
-    pub value: i128,
+    /// `V` at the chosen action, exact, in fine units (`2^-24` Q-LSB).
+    pub value: i64,
     /// An upper bound on the maximum over the whole box, in fine units; `≥ value`.
-    pub upper: i128,
+    pub upper: i64,
     /// How many candidates were evaluated (corners included), at most [`MAX_CANDIDATES`].
     pub candidates: u8,
 }
 
 impl BoxMax {
     /// `upper − value`: the certified shortfall of the chosen action, in fine units.
-    pub fn eps_argmax(&self) -> i128 {
+    pub fn eps_argmax(&self) -> i64 {
         self.upper - self.value
     }
 }
 
-/// `V(x, y)` in fine units, exact: see the module doc.
-pub fn value_at(c: &[i64; COEFFICIENTS], x: i32, y: i32) -> i128 {
-    let [c0, c1, c2, c3, c4, c5] = c.map(i128::from);
-    let (x, y) = (i128::from(x), i128::from(y));
+/// `V(x, y)` in fine units, exact for `|c_k| < 2^34` and `|x|, |y| ≤ ONE`: see the module doc.
+pub fn value_at(c: &[i64; COEFFICIENTS], x: i32, y: i32) -> i64 {
+    let [c0, c1, c2, c3, c4, c5] = *c;
+    let (x, y) = (i64::from(x), i64::from(y));
     (c0 << FINE_BITS) + ((c1 * x + c2 * y) << ACTION_FRAC_BITS) + c3 * x * x + c4 * x * y + c5 * y * y
 }
 
 /// `n / d` rounded to the nearest integer (ties away from zero), for `d > 0`.
-fn div_round(n: i128, d: i128) -> i128 {
+fn div_round(n: i64, d: i64) -> i64 {
     let q = (2 * n.abs() + d) / (2 * d);
     if n < 0 {
         -q
@@ -93,22 +110,39 @@ fn div_round(n: i128, d: i128) -> i128 {
     }
 }
 
+/// `x / 2^s` rounded to nearest, ties away from zero.
+fn shift_round(x: i64, s: u32) -> i64 {
+    if s == 0 {
+        return x;
+    }
+    let q = (x.abs() + (1 << (s - 1))) >> s;
+    if x < 0 {
+        -q
+    } else {
+        q
+    }
+}
+
 /// The running best of the candidates, in a fixed order; ties keep the earlier candidate.
 struct Search<'c> {
-    c: &'c [i64; COEFFICIENTS],
-    best: (i32, i32, i128),
-    upper: i128,
+    /// The full coefficients: candidates are evaluated with these.
+    exact: &'c [i64; COEFFICIENTS],
+    /// The rounded ones the search runs on.
+    rounded: [i64; COEFFICIENTS],
+    best: (i32, i32, i64),
+    /// `U'` of the rounded quadratic.
+    upper: i64,
     candidates: u8,
 }
 
 impl Search<'_> {
-    fn offer(&mut self, x: i32, y: i32, loss_bound: i128) {
-        let v = value_at(self.c, x, y);
+    fn offer(&mut self, x: i32, y: i32, loss_bound: i64) {
         self.candidates += 1;
+        let v = value_at(self.exact, x, y);
         if v > self.best.2 {
             self.best = (x, y, v);
         }
-        self.upper = self.upper.max(v + loss_bound);
+        self.upper = self.upper.max(value_at(&self.rounded, x, y) + loss_bound);
     }
 }
 
@@ -117,33 +151,44 @@ impl Search<'_> {
 /// Candidates are offered in a fixed order (corners `(−,−), (−,+), (+,−), (+,+)`; the edges
 /// `x = −1, x = +1, y = −1, y = +1`; the critical point), and ties keep the earlier one.
 ///
-/// Errors: [`Error::CoefficientOutOfRange`] if some `|c_k| ≥ 2^47`.
+/// Errors: [`Error::CoefficientOutOfRange`] if some `|c_k| ≥ 2^34`.
 pub fn maximize(c: &[i64; COEFFICIENTS]) -> Result<BoxMax> {
-    if c.iter().any(|k| k.unsigned_abs() >= MAX_COEFFICIENT.unsigned_abs()) {
+    let largest = c.iter().map(|k| k.unsigned_abs()).max().unwrap_or(0);
+    if largest >= MAX_COEFFICIENT.unsigned_abs() {
         return Err(Error::CoefficientOutOfRange);
     }
-    let [_, c1, c2, c3, c4, c5] = c.map(i128::from);
-    let one = i128::from(ONE);
-    let mut s = Search { c, best: (-ONE, -ONE, value_at(c, -ONE, -ONE)), upper: i128::MIN, candidates: 0 };
+    // The smallest shift that brings every coefficient under 2^23 (rounding may reach 2^23
+    // itself, which the bounds below allow).
+    let s = (u64::BITS - largest.leading_zeros()).saturating_sub(SEARCH_BITS);
+    let rounded = c.map(|k| shift_round(k, s));
+    let [_, c1, c2, c3, c4, c5] = rounded;
+    let one = i64::from(ONE);
+    let mut search = Search {
+        exact: c,
+        rounded,
+        best: (-ONE, -ONE, value_at(c, -ONE, -ONE)),
+        upper: i64::MIN,
+        candidates: 0,
+    };
     for (x, y) in [(-ONE, -ONE), (-ONE, ONE), (ONE, -ONE), (ONE, ONE)] {
-        s.offer(x, y, 0);
+        search.offer(x, y, 0);
     }
-    // Along an edge the quadratic is `α·t² + β·t + const` in the free coordinate t (Q14 LSBs,
+    // Along an edge the quadratic is `α·t² + β·t + const` in the free coordinate t (Q12 LSBs,
     // fine units); its vertex `−β / 2α` is a maximum when α < 0.
     for side in [-one, one] {
-        // x fixed: α = c5, β = c2·2^14 + c4·x.
+        // x fixed: α = c5, β = c2·2^12 + c4·x.
         if let Some((y, loss)) = edge_vertex(c5, (c2 << ACTION_FRAC_BITS) + c4 * side) {
-            s.offer(side as i32, y, loss);
+            search.offer(side as i32, y, loss);
         }
     }
     for side in [-one, one] {
-        // y fixed: α = c3, β = c1·2^14 + c4·y.
+        // y fixed: α = c3, β = c1·2^12 + c4·y.
         if let Some((x, loss)) = edge_vertex(c3, (c1 << ACTION_FRAC_BITS) + c4 * side) {
-            s.offer(x, side as i32, loss);
+            search.offer(x, side as i32, loss);
         }
     }
     // The critical point solves H·a = −g with H = [[2c3, c4], [c4, 2c5]] and
-    // g = (c1, c2)·2^14; it is the unique maximum when H is negative definite.
+    // g = (c1, c2)·2^12; it is the unique maximum when H is negative definite.
     let det = 4 * c3 * c5 - c4 * c4;
     if c3 < 0 && det > 0 {
         let (gx, gy) = (c1 << ACTION_FRAC_BITS, c2 << ACTION_FRAC_BITS);
@@ -152,42 +197,34 @@ pub fn maximize(c: &[i64; COEFFICIENTS]) -> Result<BoxMax> {
         if nx.abs() < one * det && ny.abs() < one * det {
             let (x, y) = (div_round(nx, det), div_round(ny, det));
             let exact = x * det == nx && y * det == ny;
-            let loss = if exact { 0 } else { (c3.abs() + c4.abs() + c5.abs()).div_ceil_4() };
-            s.offer(x as i32, y as i32, loss);
+            let loss = if exact { 0 } else { (c3.abs() + c4.abs() + c5.abs() + 3) >> 2 };
+            search.offer(x as i32, y as i32, loss);
         }
     }
-    let (x, y, value) = s.best;
-    Ok(BoxMax { action: [x as i16, y as i16], value, upper: s.upper, candidates: s.candidates })
+    let (x, y, value) = search.best;
+    // Back to the full coefficients' scale, plus what rounding them can move q on the box.
+    let coefficient_error = if s == 0 { 0 } else { 3i64 << (s + FINE_BITS) };
+    let upper = (search.upper << s) + coefficient_error;
+    Ok(BoxMax { action: [x as i16, y as i16], value, upper, candidates: search.candidates })
 }
 
 /// The rounded vertex of `α·t² + β·t` when it is a maximum strictly inside `(−ONE, ONE)`, and
 /// the value lost by rounding it, exactly and rounded up: with `t* = β/d`, `d = 2|α|` and
 /// `r = t·d − β`, the loss is `|α|·(t − t*)² = r²/(4|α|)` fine units.
-fn edge_vertex(alpha: i128, beta: i128) -> Option<(i32, i128)> {
+fn edge_vertex(alpha: i64, beta: i64) -> Option<(i32, i64)> {
     if alpha >= 0 {
         return None;
     }
     // t* = −β / 2α = β / 2|α|.
     let d = 2 * alpha.abs();
-    if beta.abs() >= i128::from(ONE) * d {
+    if beta.abs() >= i64::from(ONE) * d {
         return None;
     }
     let t = div_round(beta, d);
-    // |r| ≤ d/2 = |α| < 2^47, so r² fits.
+    // |r| ≤ d/2 = |α| ≤ 2^23, so r² fits.
     let r = t * d - beta;
     let four_alpha = 2 * d;
     Some((t as i32, (r * r + four_alpha - 1) / four_alpha))
-}
-
-/// Ceiling division by 4 of a non-negative value: the `δ² ≤ ¼` loss bounds.
-trait DivCeil4 {
-    fn div_ceil_4(self) -> Self;
-}
-
-impl DivCeil4 for i128 {
-    fn div_ceil_4(self) -> i128 {
-        (self + 3) >> 2
-    }
 }
 
 #[cfg(test)]
@@ -227,7 +264,7 @@ mod tests {
         best
     }
 
-    fn to_q(v: i128) -> f64 {
+    fn to_q(v: i64) -> f64 {
         v as f64 / (1u64 << FINE_BITS) as f64
     }
 
@@ -262,7 +299,7 @@ mod tests {
         let s = 1i64 << 20;
         let c = [-(s / 16 + s / 2), s / 2, -2 * s, -s, 0, -2 * s];
         let m = maximize(&c).unwrap();
-        assert_eq!(m.action, [4096, -8192]);
+        assert_eq!(m.action, [ONE as i16 / 4, -ONE as i16 / 2]);
         assert_eq!(m.value, 0);
         // Every edge's vertex is inside its edge here, so all 9 candidates are evaluated.
         assert_eq!(m.candidates, 9);
@@ -288,11 +325,11 @@ mod tests {
 
     #[test]
     fn a_rounded_vertex_reports_a_positive_certificate_within_its_bound() {
-        // q = −3x² + x: vertex x = 1/6, not a Q14 point.
+        // q = −3x² + x: vertex x = 1/6, not a Q12 point.
         let c = [0, 1 << 20, 0, -3 << 20, 0, -(1 << 20)];
         let m = maximize(&c).unwrap();
         assert!(m.eps_argmax() > 0);
-        assert!(m.eps_argmax() <= ((3i128 << 20) + (1 << 20) + 3) / 4);
+        assert!(m.eps_argmax() <= ((3i64 << 20) + (1 << 20) + 3) / 4);
     }
 
     #[test]

@@ -24,7 +24,7 @@
 //!
 //! # Cost
 //! One trunk pass, `P·6·h` folded head MACs, and at most 9 candidates per policy, each a
-//! handful of `i128` products ([`ContinuousModel::greedy_candidates`]): fixed by the blob.
+//! handful of `i64` products ([`ContinuousModel::greedy_candidates`]): fixed by the blob.
 
 use crate::action_box::{self, BoxMax, ACTION_DIMS, COEFFICIENTS, FINE_BITS};
 use crate::blob::{decode_body, ModelKind};
@@ -77,7 +77,7 @@ impl ActionBasis {
 /// One continuous decision.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ContinuousDecision {
-    /// The action, Q14 per dimension ([`crate::action_box::ONE`] is 1.0), inside the box.
+    /// The action, Q12 per dimension ([`crate::action_box::ONE`] is 1.0), inside the box.
     pub action: [i16; ACTION_DIMS],
     /// The source policy whose box maximum is the largest; ties go to the lowest index.
     pub policy: u8,
@@ -190,13 +190,13 @@ impl<'a> ContinuousModel<'a> {
 struct Gpi {
     coefficients: [i64; COEFFICIENTS],
     best: Option<(usize, BoxMax)>,
-    upper: i128,
+    upper: i64,
     error: Option<Error>,
 }
 
 impl Gpi {
     fn new() -> Gpi {
-        Gpi { coefficients: [0; COEFFICIENTS], best: None, upper: i128::MIN, error: None }
+        Gpi { coefficients: [0; COEFFICIENTS], best: None, upper: i64::MIN, error: None }
     }
 
     fn coefficient(&mut self, policy: usize, k: usize, c: i64) {
@@ -222,11 +222,11 @@ impl Gpi {
             return Err(e);
         }
         let (policy, m) = self.best.ok_or(Error::ZeroDimension(Dim::Policies))?;
-        let half = 1i128 << (FINE_BITS - 1);
-        let lsb = 1i128 << FINE_BITS;
-        // Both fit an i64: |value| < 2^77 fine units is < 2^49 Q-LSBs.
-        let q = ((m.value + half) >> FINE_BITS) as i64;
-        let eps = ((self.upper - m.value + lsb - 1) >> FINE_BITS) as i64;
+        let half = 1i64 << (FINE_BITS - 1);
+        let lsb = 1i64 << FINE_BITS;
+        // |value|, |upper| < 2^61 fine units, so neither sum overflows.
+        let q = (m.value + half) >> FINE_BITS;
+        let eps = (self.upper - m.value + lsb - 1) >> FINE_BITS;
         Ok(ContinuousDecision { action: m.action, policy: policy as u8, q, eps_argmax: eps })
     }
 }

@@ -1,7 +1,7 @@
 //! The continuous model kind (blob kind 4) through the whole device path: exported from a
 //! network whose head gives ψ in the quadratic action basis, served by the firmware's feature
 //! `continuous` on every board, with the reacher on the host taking the device's box actions.
-//! Every decision (action in Q14, policy, Q and certificate), the golden vectors and every
+//! Every decision (action in Q12, policy, Q and certificate), the golden vectors and every
 //! return must equal `sf-infer` on the host bit for bit, and on the M0 the firmware and the
 //! blob together must fit 64 KiB of flash and 8 KiB of RAM.
 //!
@@ -12,9 +12,9 @@
 use std::time::Duration;
 
 use sf_train::deep::config::{ActionSpace, Head, Layout};
+use sf_train::deep::method::one_hot;
 use sf_train::deep::net::NetShape;
 use sf_train::deep::policy::SfPolicy;
-use sf_train::deep::method::one_hot;
 use sf_train::hil::image::Slot;
 use sf_train::hil::{firmware_for_blob, run, Board, HilOptions};
 use sf_train::quant::calib::{calibration_seed, held_out_seed, rollout_states};
@@ -60,7 +60,7 @@ fn the_continuous_model_is_bit_exact_on_every_board_and_fits_the_m0() {
     for d in &golden.decisions {
         for c in [d.folded, d.unfolded] {
             let Choice::Continuous(a, _, _, eps) = c else { panic!("{c:?} is not a continuous decision") };
-            assert!(a.iter().all(|&x| (-16384..=16384).contains(&x)) && eps >= 0, "{c:?}");
+            assert!(a.iter().all(|&x| (-4096..=4096).contains(&x)) && eps >= 0, "{c:?}");
         }
     }
     let distinct: std::collections::BTreeSet<_> = golden
@@ -92,7 +92,11 @@ fn the_continuous_model_is_bit_exact_on_every_board_and_fits_the_m0() {
         let name = board.name();
         assert_eq!((r.decisions, r.mismatches), (800, 0), "{name}: device differs from host");
         // Each golden decision is replayed folded and unfolded.
-        assert_eq!((r.golden_checked, r.golden_mismatches), (2 * golden.decisions.len(), 0), "{name}: golden vectors");
+        assert_eq!(
+            (r.golden_checked, r.golden_mismatches),
+            (2 * golden.decisions.len(), 0),
+            "{name}: golden vectors"
+        );
         for t in &r.tasks {
             assert_eq!(t.r#return.to_bits(), t.host_return.to_bits(), "{name}: return for {:?}", t.w);
         }

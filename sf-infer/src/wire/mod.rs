@@ -185,7 +185,7 @@ pub enum DeviceMsg {
     ContinuousAction {
         /// The observation's seq.
         seq: u32,
-        /// The action, Q14 per dimension (16384 is 1.0), inside the box `[−1, 1]²`.
+        /// The action, Q12 per dimension (4096 is 1.0), inside the box `[−1, 1]²`.
         action: [i16; 2],
         /// The source policy whose box maximum it is.
         policy: u8,

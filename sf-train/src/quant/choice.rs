@@ -16,7 +16,7 @@ use sf_infer::{FoldedTask, Input, Model, ModelKind, Scratch, Task};
 pub enum Choice {
     /// `(action, policy, q)` of a discrete model.
     Discrete(u8, u8, i64),
-    /// `([x, y] in Q14, policy, q, eps_argmax)` of a continuous model.
+    /// `([x, y] in Q12, policy, q, eps_argmax)` of a continuous model.
     Continuous([i16; 2], u8, i64, i64),
 }
 
@@ -107,8 +107,8 @@ mod tests {
     fn discrete_choices_keep_the_golden_files_tuple_format() {
         let d = Choice::Discrete(8, 3, -5);
         assert_eq!(serde_json::to_string(&d).unwrap_or_default(), "[8,3,-5]");
-        let c = Choice::Continuous([16384, -8192], 1, 7, 0);
-        assert_eq!(serde_json::to_string(&c).unwrap_or_default(), "[[16384,-8192],1,7,0]");
+        let c = Choice::Continuous([4096, -2048], 1, 7, 0);
+        assert_eq!(serde_json::to_string(&c).unwrap_or_default(), "[[4096,-2048],1,7,0]");
         for x in [d, c] {
             let back: Choice = serde_json::from_str(&serde_json::to_string(&x).unwrap_or_default())
                 .unwrap_or_else(|e| panic!("{e}"));
