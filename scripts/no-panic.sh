@@ -16,7 +16,8 @@
 # config.toml): thumbv7em-none-eabihf (Cortex-M4F) and thumbv6m-none-eabi (Cortex-M0, where
 # 64-bit arithmetic is library calls) at "s", thumbv7m-none-eabi (Cortex-M3) at 3, and the two
 # "s" targets at 3 as well; the two "s" targets once more with the universal model kind
-# (`--features universal`, which device builds opt into); then a self-test: with `--features canary` the probe adds one
+# (`--features universal`, which device builds opt into), and each core at its shipped setting
+# with the continuous kind (`--features continuous`); then a self-test: with `--features canary` the probe adds one
 # unremovable panic, and the link must fail, or the proof would be vacuous.
 #
 # Scope: the release configuration (overflow checks off, as in the firmware: arithmetic wraps,
@@ -31,7 +32,7 @@ cd "$(dirname "$0")/../no-panic-probe"
 
 TARGETS=(thumbv7em-none-eabihf thumbv6m-none-eabi thumbv7m-none-eabi)
 # target:opt-level, the shipped setting of each core first.
-BUILDS=(thumbv7em-none-eabihf:s thumbv6m-none-eabi:s thumbv7m-none-eabi:3 thumbv7em-none-eabihf:3 thumbv6m-none-eabi:3 thumbv7em-none-eabihf:s:universal thumbv6m-none-eabi:s:universal)
+BUILDS=(thumbv7em-none-eabihf:s thumbv6m-none-eabi:s thumbv7m-none-eabi:3 thumbv7em-none-eabihf:3 thumbv6m-none-eabi:3 thumbv7em-none-eabihf:s:universal thumbv6m-none-eabi:s:universal thumbv7em-none-eabihf:s:continuous thumbv6m-none-eabi:s:continuous thumbv7m-none-eabi:3:continuous)
 SYMBOL=sf_infer_panic_path_reachable
 
 installed=$(rustup target list --installed)

@@ -157,6 +157,11 @@ fn probe_blob(bytes: &[u8]) {
             }
             keep(out);
         }
+        #[cfg(feature = "continuous")]
+        Model::Continuous(c) => {
+            let m = c.mlp();
+            keep((m.policies(), m.actions(), m.features(), m.inputs(), m.macs_per_decision_folded()));
+        }
     }
 }
 
@@ -202,6 +207,33 @@ fn probe_model(model: &Model<'_>) {
     }
     keep(q);
     keep(folded_task_bytes(black_box(0), black_box(0)));
+    #[cfg(feature = "continuous")]
+    probe_continuous(model, input, &task, &folded, &tiny);
+}
+
+/// The continuous kind's decisions, unfolded and folded (also on a buffer too small), and the
+/// box maximization on opaque coefficients.
+#[cfg(feature = "continuous")]
+#[inline(never)]
+fn probe_continuous(
+    model: &Model<'_>,
+    input: Input<'_>,
+    task: &Task,
+    folded: &FoldedTask<4096, 144>,
+    tiny: &FoldedTask<0, 0>,
+) {
+    let mut scratch = Scratch::<256>::new();
+    let mut small = Scratch::<8>::new();
+    keep(model.decide_continuous(input, task, &mut scratch));
+    keep(model.decide_continuous(input, task, &mut small));
+    keep(model.decide_continuous_folded(input, folded, &mut scratch));
+    keep(model.decide_continuous_folded(input, tiny, &mut scratch));
+    let w = words();
+    let c: [i64; 6] = core::array::from_fn(|k| i64::from(w.get(k).copied().unwrap_or(0)) << black_box(20u32));
+    keep(sf_infer::action_box::maximize(&black_box(c)).map(|m| m.eps_argmax()));
+    if let Model::Continuous(m) = model {
+        keep((m.basis(), m.greedy_candidates()));
+    }
 }
 
 /// Frame reading, decoding (both directions) and encoding.
@@ -241,6 +273,15 @@ fn probe_wire() {
     let n = black_box(buf.len());
     if let Some(buf) = buf.get_mut(..n) {
         keep(wire::encode(&msg, buf).map(|f| f.len()));
+        let cont = DeviceMsg::ContinuousAction {
+            seq: black_box(0),
+            action: black_box([0, 0]),
+            policy: black_box(0),
+            q: black_box(0),
+            eps_argmax: black_box(0),
+            ticks: black_box(0),
+        };
+        keep(wire::encode(&cont, buf).map(|f| f.len()));
         let stats = DeviceMsg::Stats {
             stack_peak_bytes: black_box(0),
             frames_ok: black_box(0),

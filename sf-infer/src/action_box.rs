@@ -100,14 +100,12 @@ pub fn value_at(c: &[i64; COEFFICIENTS], x: i32, y: i32) -> i64 {
     (c0 << FINE_BITS) + ((c1 * x + c2 * y) << ACTION_FRAC_BITS) + c3 * x * x + c4 * x * y + c5 * y * y
 }
 
-/// `n / d` rounded to the nearest integer (ties away from zero), for `d > 0`.
-fn div_round(n: i64, d: i64) -> i64 {
-    let q = (2 * n.abs() + d) / (2 * d);
-    if n < 0 {
-        -q
-    } else {
-        q
-    }
+/// `n / d` rounded to the nearest integer (ties away from zero), for `d > 0`. `None` only
+/// for a `d` the callers never pass (checked division, so the no-panic proof holds without
+/// knowing the callers' ranges).
+fn div_round(n: i64, d: i64) -> Option<i64> {
+    let q = (2 * n.abs() + d).checked_div(2 * d)?;
+    Some(if n < 0 { -q } else { q })
 }
 
 /// `x / 2^s` rounded to nearest, ties away from zero.
@@ -194,8 +192,9 @@ pub fn maximize(c: &[i64; COEFFICIENTS]) -> Result<BoxMax> {
         let (gx, gy) = (c1 << ACTION_FRAC_BITS, c2 << ACTION_FRAC_BITS);
         let (nx, ny) = (c4 * gy - 2 * c5 * gx, c4 * gx - 2 * c3 * gy);
         // Strictly inside: |n| < ONE·det. (On the boundary an edge or corner covers it.)
-        if nx.abs() < one * det && ny.abs() < one * det {
-            let (x, y) = (div_round(nx, det), div_round(ny, det));
+        if let (true, Some(x), Some(y)) =
+            (nx.abs() < one * det && ny.abs() < one * det, div_round(nx, det), div_round(ny, det))
+        {
             let exact = x * det == nx && y * det == ny;
             let loss = if exact { 0 } else { (c3.abs() + c4.abs() + c5.abs() + 3) >> 2 };
             search.offer(x as i32, y as i32, loss);
@@ -220,11 +219,11 @@ fn edge_vertex(alpha: i64, beta: i64) -> Option<(i32, i64)> {
     if beta.abs() >= i64::from(ONE) * d {
         return None;
     }
-    let t = div_round(beta, d);
+    let t = div_round(beta, d)?;
     // |r| ≤ d/2 = |α| ≤ 2^23, so r² fits.
     let r = t * d - beta;
     let four_alpha = 2 * d;
-    Some((t as i32, (r * r + four_alpha - 1) / four_alpha))
+    Some((t as i32, (r * r + four_alpha - 1).checked_div(four_alpha)?))
 }
 
 #[cfg(test)]
