@@ -209,7 +209,7 @@ pub enum Error {
     // ---- The continuous model kind (see [`crate::continuous`]; added after the codes 1–47) ----
     /// A coefficient of a policy's quadratic in the action reached `2^47` Q-LSBs, past the
     /// range in which the greedy step over the action box is exact in `i128`
-    /// ([`crate::action_box::MAX_COEFFICIENT`]). A quantized head never comes close.
+    /// (`action_box::MAX_COEFFICIENT`, feature `continuous`). A quantized head never comes close.
     CoefficientOutOfRange,
     /// A continuous model (kind 4) reached a build without its decision code: sf-infer's
     /// feature `continuous` is off. Build the firmware with its feature `continuous`.

@@ -38,7 +38,9 @@
 //!   error bound.
 //! - `kernel` (private): the dot-product kernels of every layer, portable and, on `thumbv7em`,
 //!   `SXTB16`/`SMLAD` assembly, and the activation layout they share.
-//! - [`tabular`], [`mlp`], [`universal`]: the model kinds; [`model`] puts them behind one API.
+//! - [`tabular`], [`mlp`], [`universal`], [`continuous`]: the model kinds; [`model`] puts them
+//!   behind one API. [`action_box`]: the continuous kind's greedy step over the action box, in
+//!   integers, with its certificate.
 //! - [`task`]: w in fixed point. [`gpi`]: the decision and its tie-break.
 //! - [`scratch`]: the only working memory, sized by a const generic.
 //! - [`capacity`]: the largest dims this build accepts.
@@ -78,7 +80,10 @@
 //! - `universal` (off by default): the [`universal`] model kind (USFA, blob kind 3), about
 //!   6 KiB of Cortex-M flash; without it a kind-3 blob is refused with
 //!   [`Error::UniversalUnsupported`].
-//! - `std` (off by default, implies `universal`): enables [`quantize`] and [`writer`]. The device
+//! - `continuous` (off by default): the [`continuous`] model kind (SFs over the action box
+//!   `[−1, 1]²`, blob kind 4) and [`action_box`], about 7 KiB of Cortex-M flash; without it a
+//!   kind-4 blob is refused with [`Error::ContinuousUnsupported`].
+//! - `std` (off by default, implies `universal` and `continuous`): enables [`quantize`] and [`writer`]. The device
 //!   build never needs it; CI builds the default features for thumbv6m, thumbv7m and thumbv7em.
 //! - `peer-access` (off by default): enables `peer_access`, read-only access to a blob's raw
 //!   arrays and a folded task's rows for a peer implementation checked against this crate (the
@@ -90,6 +95,10 @@
 // above when it is off.
 #![cfg_attr(feature = "universal", doc = "[`universal`]: crate::universal")]
 #![cfg_attr(not(feature = "universal"), doc = "[`universal`]: #features")]
+#![cfg_attr(feature = "continuous", doc = "[`continuous`]: crate::continuous")]
+#![cfg_attr(not(feature = "continuous"), doc = "[`continuous`]: #features")]
+#![cfg_attr(feature = "continuous", doc = "[`action_box`]: crate::action_box")]
+#![cfg_attr(not(feature = "continuous"), doc = "[`action_box`]: #features")]
 #![cfg_attr(feature = "std", doc = "[`quantize`]: crate::quantize")]
 #![cfg_attr(not(feature = "std"), doc = "[`quantize`]: #features")]
 #![cfg_attr(feature = "std", doc = "[`writer`]: crate::writer")]

@@ -181,7 +181,8 @@ pub enum DeviceMsg {
         /// new model's dims differ (or no task was set), so `SetTask` must come first.
         task_kept: bool,
     },
-    /// The decision of a continuous model ([`crate::continuous`]) for `Observe { seq, .. }`.
+    /// The decision of a continuous model (module `continuous`, feature `continuous`) for
+    /// `Observe { seq, .. }`.
     ContinuousAction {
         /// The observation's seq.
         seq: u32,
