@@ -352,6 +352,43 @@ mod tests {
         assert!(!t.contains("version") && !t.contains("magic"), "{t}");
     }
 
+    /// A continuous blob reports its basis, the action box and the greedy step's fixed cost.
+    #[test]
+    fn a_continuous_blob_reports_its_box_and_greedy_step_cost() {
+        use crate::deep::config::{ActionSpace, Head, Layout};
+        use crate::deep::net::NetShape;
+        use crate::deep::policy::SfPolicy;
+        let shape = NetShape {
+            inputs: 6,
+            hidden: vec![16],
+            policies: 3,
+            actions: 6,
+            features: 12,
+            layout: Layout::Shared,
+            head: Head::Plain,
+            task_inputs: 0,
+            action_space: ActionSpace::Continuous,
+        };
+        let policy = SfPolicy::untrained(&shape, 4).unwrap_or_else(|e| panic!("{e}"));
+        let tasks = vec![crate::deep::method::one_hot(0)];
+        let cfg = crate::reacher::config::ReacherConfig::default();
+        let calib = crate::quant::calib::rollout_states(&policy, &tasks, &cfg, &tasks, 200, 0.1, 1)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let q = crate::quant::ptq::quantize(&policy, &calib, &Default::default()).unwrap_or_else(|e| panic!("{e}"));
+        let r = inspect_bytes("cont.sfb", &q.blob);
+        assert!(r.valid, "{r:?}");
+        assert_eq!(r.details["kind"], "continuous");
+        assert_eq!(r.details["dims"]["basis_functions"], 6);
+        assert_eq!(r.details["dims"]["action_dims"], 2);
+        assert_eq!(r.details["greedy_step"]["candidates_max"], 3 * 9);
+        // Trunk 6·16, then 3 policies × 6 basis rows × 16 folded weights.
+        assert_eq!(r.details["macs_per_decision"]["folded"], 6 * 16 + 3 * 6 * 16);
+        let t = render(&r);
+        for want in ["valid continuous blob", "over the action box [-1, 1]^2", "greedy step", "at most 27 candidates"] {
+            assert!(t.contains(want), "{want:?} not in\n{t}");
+        }
+    }
+
     fn sf_train_seed_blob() -> Vec<u8> {
         let mdp = crate::tabular::mdp::Mdp::from_json_str(crate::demo::SEED_MDP_JSON)
             .unwrap_or_else(|e| panic!("{e}"));
