@@ -374,7 +374,8 @@ mod tests {
         let cfg = crate::reacher::config::ReacherConfig::default();
         let calib = crate::quant::calib::rollout_states(&policy, &tasks, &cfg, &tasks, 200, 0.1, 1)
             .unwrap_or_else(|e| panic!("{e}"));
-        let q = crate::quant::ptq::quantize(&policy, &calib, &Default::default()).unwrap_or_else(|e| panic!("{e}"));
+        let q = crate::quant::ptq::quantize(&policy, &calib, &Default::default())
+            .unwrap_or_else(|e| panic!("{e}"));
         let r = inspect_bytes("cont.sfb", &q.blob);
         assert!(r.valid, "{r:?}");
         assert_eq!(r.details["kind"], "continuous");
@@ -384,7 +385,9 @@ mod tests {
         // Trunk 6·16, then 3 policies × 6 basis rows × 16 folded weights.
         assert_eq!(r.details["macs_per_decision"]["folded"], 6 * 16 + 3 * 6 * 16);
         let t = render(&r);
-        for want in ["valid continuous blob", "over the action box [-1, 1]^2", "greedy step", "at most 27 candidates"] {
+        for want in
+            ["valid continuous blob", "over the action box [-1, 1]^2", "greedy step", "at most 27 candidates"]
+        {
             assert!(t.contains(want), "{want:?} not in\n{t}");
         }
     }

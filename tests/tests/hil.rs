@@ -18,9 +18,9 @@ use sf_train::hil::link::{Incoming, Link};
 use sf_train::hil::{build_firmware, run, Board, Fault, HilOptions, HilReport};
 use sf_train::quant::golden::Golden;
 
-fn repo(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
-}
+mod common;
+
+use common::{near_readme, readme_feature_flash, repo};
 
 fn options(board: Board, elf: PathBuf, faults: Vec<Fault>) -> HilOptions {
     let golden: Golden =
@@ -76,14 +76,6 @@ fn readme_sizes(board: Board) -> (u64, Option<u64>) {
     (bytes(&row[2]).expect("flash in B"), bytes(&row[3]))
 }
 
-/// How far a measured size may sit from the README's figure: 0.5 %. The same sources build a
-/// few bytes larger or smaller in another folder (a clone's path enters the crates' hashes and so
-/// the code layout: 4 B on the M4F default build and 28 B on its universal build between three
-/// clones), so an exact figure would hold only in the folder that measured it.
-fn near_readme(measured: u64, readme: u64) -> bool {
-    measured.abs_diff(readme) * 200 <= readme
-}
-
 /// `r`'s flash (and, for a whole clean run, RAM) against the README's table, within
 /// [`near_readme`].
 fn check_readme_sizes(r: &HilReport, whole_run: bool) {
@@ -102,34 +94,6 @@ fn check_readme_sizes(r: &HilReport, whole_run: bool) {
             r.ram_bytes
         );
     }
-}
-
-/// The README's flash figure for `board`'s model-less build with `--features universal` ("the
-/// firmware takes A B on the M4F, B B on the M3 and C B on the M0").
-fn readme_universal_flash(board: Board) -> u64 {
-    let readme =
-        std::fs::read_to_string(repo("README.md")).unwrap().split_whitespace().collect::<Vec<_>>().join(" ");
-    let from =
-        readme.find("`UniversalUnsupported`) the firmware takes ").expect("the README's universal sizes");
-    let text = &readme[from..];
-    let parts: Vec<u64> = text[..text.find(" on the M0.").expect("… on the M0.")]
-        .split(" B on the ")
-        .take(3)
-        .map(|s| s.trim_end_matches(" B"))
-        .map(|s| {
-            s.rsplit(|c: char| !(c.is_ascii_digit() || c == ' '))
-                .next()
-                .unwrap()
-                .replace(' ', "")
-                .parse()
-                .unwrap()
-        })
-        .collect();
-    parts[match board.name() {
-        "mps2-an386" => 0,
-        "lm3s6965evb" => 1,
-        _ => 2,
-    }]
 }
 
 /// The model-less firmware for `board`, built once into the firmware's own target dir.
@@ -277,7 +241,7 @@ fn the_universal_model_is_bit_exact_on_every_board_and_fits_the_m0() {
             );
         }
         assert!(r.bit_exact && r.timeouts == 0 && r.errors == 0, "{}", board.name());
-        let readme = readme_universal_flash(board);
+        let readme = readme_feature_flash("`UniversalUnsupported`) the firmware takes ", board);
         assert!(
             near_readme(r.flash_bytes, readme),
             "{}: universal firmware {} B of flash, the README says {readme} B (more than 0.5 % apart)",

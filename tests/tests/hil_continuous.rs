@@ -11,6 +11,10 @@
 
 use std::time::Duration;
 
+mod common;
+
+use common::{near_readme, readme_feature_flash, repo};
+
 use sf_train::deep::config::{ActionSpace, Head, Layout};
 use sf_train::deep::method::one_hot;
 use sf_train::deep::net::NetShape;
@@ -53,6 +57,7 @@ fn untrained_blob() -> (Vec<u8>, Golden) {
 #[test]
 fn the_continuous_model_is_bit_exact_on_every_board_and_fits_the_m0() {
     let (blob, golden) = untrained_blob();
+    let discrete = std::fs::read(repo("models/reacher.sfb")).unwrap();
     let model = sf_infer::Model::from_bytes(&blob).unwrap();
     assert_eq!(model.kind(), sf_infer::ModelKind::Continuous);
     assert_eq!(sf_train::hil::features_for_blob(&blob), ["continuous"]);
@@ -113,6 +118,28 @@ fn the_continuous_model_is_bit_exact_on_every_board_and_fits_the_m0() {
             r.instructions.decision_folded,
             r.instructions.decision_unfolded,
             r.instructions.fold
+        );
+        let readme = readme_feature_flash("`ContinuousUnsupported`) the firmware takes ", board);
+        assert!(
+            near_readme(r.flash_bytes, readme),
+            "{name}: continuous firmware {} B of flash, the README says {readme} B (more than 0.5 % apart)",
+            r.flash_bytes
+        );
+        // The cost against the discrete folded decision of the shipped reacher (the same 64-64
+        // trunk and 4 policies, 9 actions instead of 6 basis rows), on the same board in the
+        // same run. Under -icount these are instruction counts, so the ratio is exact.
+        let mut d = o.clone();
+        d.elf = firmware_for_blob(board, &discrete).unwrap();
+        d.blob = discrete.clone();
+        d.golden = None;
+        d.tasks.truncate(1);
+        let base = run(&d).unwrap();
+        assert!(base.bit_exact, "{name}: the discrete baseline run");
+        println!(
+            "{name}: folded decision, continuous {:.0} against discrete {:.0} instructions: {:.2}x",
+            r.instructions.decision_folded,
+            base.instructions.decision_folded,
+            r.instructions.decision_folded / base.instructions.decision_folded
         );
         if board == Board::Microbit {
             let total = r.flash_bytes + blob.len() as u64;
