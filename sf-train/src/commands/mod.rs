@@ -6,6 +6,7 @@ pub mod hil;
 pub mod image;
 pub mod lq;
 pub mod progress;
+pub mod qbox;
 pub mod reacher;
 pub mod sweep;
 pub mod tabular;

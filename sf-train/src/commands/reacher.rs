@@ -167,6 +167,9 @@ pub enum ReacherCmd {
     },
     /// Quantize an SF-DQN checkpoint to an int8 sf-infer blob (post-training quantization).
     Export(super::export::ExportCli),
+    /// Q_w(s, ·) over the action box of a continuous blob at a few states of one episode, with
+    /// the device's action and each policy's box maximum marked (PNG).
+    QBox(super::qbox::QBoxCli),
     /// Run one episode and print its constants (one `# name value` line each) and every step.
     Rollout {
         /// Episode seed (initial state, and the random policy's actions).
@@ -215,6 +218,7 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
             return super::deep::eval(&run, &w, episodes, seed, json, learn_w.then_some(learn_steps))
         }
         ReacherCmd::Export(a) => return super::export::export(&a),
+        ReacherCmd::QBox(a) => return super::qbox::q_box(&a),
         ReacherCmd::Results { runs, seeds, episodes, out, epsilon, baselines } => {
             return super::deep::results(
                 &runs,

@@ -3,6 +3,8 @@
 //! Every legend sits in a strip below the chart, never over the data, and integer-valued axes
 //! (steps, task indices) are labelled as integers.
 
+pub mod action_box;
+
 use std::path::Path;
 
 use plotters::coord::types::RangedCoordf64;
