@@ -128,8 +128,8 @@ fn check_blob(blob: &[u8], board: Board, slot: sf_train::hil::image::Slot) -> an
     let model = sf_infer::Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("not a valid blob ({e})"))?;
     anyhow::ensure!(model.obs_frac_bits().is_some(), "a tabular blob; hil runs the reacher's MLP blobs");
     anyhow::ensure!(
-        model.features() == FEATURES && model.actions() == ACTIONS,
-        "not a reacher model ({} features and {} actions, the reacher has {FEATURES} and {ACTIONS})",
+        sf_train::hil::is_reacher_model(&model),
+        "not a reacher model ({} features and {} actions, the reacher has {FEATURES} and {ACTIONS}, or the continuous box)",
         model.features(),
         model.actions()
     );

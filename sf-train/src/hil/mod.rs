@@ -261,7 +261,7 @@ pub fn run(o: &HilOptions) -> anyhow::Result<HilReport> {
 }
 
 /// A reacher model: its d features, and either the 9 discrete actions or the continuous box.
-fn is_reacher_model(model: &Model<'_>) -> bool {
+pub fn is_reacher_model(model: &Model<'_>) -> bool {
     model.features() == FEATURES
         && (model.kind() == sf_infer::ModelKind::Continuous || model.actions() == ACTIONS)
 }
