@@ -226,70 +226,15 @@ fn edge_vertex(alpha: i64, beta: i64) -> Option<(i32, i64)> {
     Some((t as i32, (r * r + four_alpha - 1).checked_div(four_alpha)?))
 }
 
+// The certificate against an independent f64 maximum on random quadratics is in
+// `tests/continuous.rs`, beside the same reference's use on whole networks.
 #[cfg(test)]
 mod tests {
     #![allow(clippy::indexing_slicing, clippy::unwrap_used)]
     use super::*;
 
-    /// An independent f64 reference: exact 1-D maxima by coordinate ascent from every point
-    /// of a grid, which reaches the global maximum's basin whatever the curvature.
-    fn reference_max(c: &[i64; 6]) -> f64 {
-        let c = c.map(|k| k as f64);
-        let q = |x: f64, y: f64| c[0] + c[1] * x + c[2] * y + c[3] * x * x + c[4] * x * y + c[5] * y * y;
-        // The maximum of a·t² + b·t over [−1, 1].
-        let argmax_1d = |a: f64, b: f64| -> f64 {
-            let mut best = if a + b > a - b { 1.0 } else { -1.0 };
-            if a < 0.0 && (b / (2.0 * a)).abs() < 1.0 {
-                let t = -b / (2.0 * a);
-                if a * t * t + b * t > a * best * best + b * best {
-                    best = t;
-                }
-            }
-            best
-        };
-        let n = 10;
-        let mut best = f64::MIN;
-        for i in 0..=n {
-            for j in 0..=n {
-                let (mut x, mut y) = (-1.0 + 2.0 * i as f64 / n as f64, -1.0 + 2.0 * j as f64 / n as f64);
-                best = best.max(q(x, y));
-                for _ in 0..300 {
-                    x = argmax_1d(c[3], c[1] + c[4] * y);
-                    y = argmax_1d(c[5], c[2] + c[4] * x);
-                }
-                best = best.max(q(x, y));
-            }
-        }
-        best
-    }
-
     fn to_q(v: i64) -> f64 {
         v as f64 / (1u64 << FINE_BITS) as f64
-    }
-
-    /// A small deterministic generator, so the test needs no dependency.
-    fn lcg(state: &mut u64) -> i64 {
-        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((*state >> 33) as i64) - (1 << 30)
-    }
-
-    #[test]
-    fn the_certificate_brackets_the_true_maximum_of_random_quadratics() {
-        let mut st = 7u64;
-        for case in 0..1500 {
-            let scale = 1i64 << (case % 24);
-            let c: [i64; 6] = core::array::from_fn(|_| lcg(&mut st) % (scale * 1000 + 1));
-            let m = maximize(&c).unwrap();
-            let truth = reference_max(&c);
-            let chosen = to_q(m.value);
-            let upper = to_q(m.upper);
-            // The chosen value is exact at its point, so it cannot exceed the true maximum.
-            let tol = 1e-9 * truth.abs().max(1.0);
-            assert!(chosen <= truth + tol, "case {case}: chosen {chosen} > max {truth} for {c:?}");
-            assert!(upper + tol >= truth, "case {case}: upper {upper} < max {truth} for {c:?}");
-            assert!(m.eps_argmax() >= 0);
-            assert_eq!(m.value, value_at(&c, m.action[0].into(), m.action[1].into()));
-        }
     }
 
     #[test]

@@ -13,7 +13,7 @@ mod common;
 
 use common::{random_mlp, reference_q, MlpDims, Rng};
 use proptest::prelude::*;
-use sf_infer::action_box::{COEFFICIENTS, ONE};
+use sf_infer::action_box::{maximize, value_at, COEFFICIENTS, FINE_BITS, ONE};
 use sf_infer::blob::{ModelKind, HEADER_LEN};
 use sf_infer::continuous::ActionBasis;
 use sf_infer::mlp::TrunkLayout;
@@ -41,13 +41,13 @@ fn box_max_f64(c: &[f64]) -> f64 {
         }
         best
     };
-    let n = 8;
+    let n = 10;
     let mut best = f64::MIN;
     for i in 0..=n {
         for j in 0..=n {
             let (mut x, mut y) = (-1.0 + 2.0 * i as f64 / n as f64, -1.0 + 2.0 * j as f64 / n as f64);
             best = best.max(quad(c, x, y));
-            for _ in 0..200 {
+            for _ in 0..300 {
                 x = argmax_1d(c[3], c[1] + c[4] * y);
                 y = argmax_1d(c[5], c[2] + c[4] * x);
             }
@@ -55,6 +55,32 @@ fn box_max_f64(c: &[f64]) -> f64 {
         }
     }
     best
+}
+
+/// A small deterministic generator, so the test needs no dependency.
+fn lcg(state: &mut u64) -> i64 {
+    *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    ((*state >> 33) as i64) - (1 << 30)
+}
+
+#[test]
+fn the_certificate_brackets_the_true_maximum_of_random_quadratics() {
+    let to_q = |v: i64| v as f64 / (1u64 << FINE_BITS) as f64;
+    let mut st = 7u64;
+    for case in 0..1500 {
+        let scale = 1i64 << (case % 24);
+        let c: [i64; 6] = core::array::from_fn(|_| lcg(&mut st) % (scale * 1000 + 1));
+        let m = maximize(&c).unwrap();
+        let truth = box_max_f64(&c.map(|k| k as f64));
+        let chosen = to_q(m.value);
+        let upper = to_q(m.upper);
+        // The chosen value is exact at its point, so it cannot exceed the true maximum.
+        let tol = 1e-9 * truth.abs().max(1.0);
+        assert!(chosen <= truth + tol, "case {case}: chosen {chosen} > max {truth} for {c:?}");
+        assert!(upper + tol >= truth, "case {case}: upper {upper} < max {truth} for {c:?}");
+        assert!(m.eps_argmax() >= 0);
+        assert_eq!(m.value, value_at(&c, m.action[0].into(), m.action[1].into()));
+    }
 }
 
 fn dims() -> impl Strategy<Value = MlpDims> {

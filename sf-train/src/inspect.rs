@@ -355,20 +355,9 @@ mod tests {
     /// A continuous blob reports its basis, the action box and the greedy step's fixed cost.
     #[test]
     fn a_continuous_blob_reports_its_box_and_greedy_step_cost() {
-        use crate::deep::config::{ActionSpace, Head, Layout};
         use crate::deep::net::NetShape;
         use crate::deep::policy::SfPolicy;
-        let shape = NetShape {
-            inputs: 6,
-            hidden: vec![16],
-            policies: 3,
-            actions: 6,
-            features: 12,
-            layout: Layout::Shared,
-            head: Head::Plain,
-            task_inputs: 0,
-            action_space: ActionSpace::Continuous,
-        };
+        let shape = NetShape::continuous_reacher(vec![16], 3);
         let policy = SfPolicy::untrained(&shape, 4).unwrap_or_else(|e| panic!("{e}"));
         let tasks = vec![crate::deep::method::one_hot(0)];
         let cfg = crate::reacher::config::ReacherConfig::default();

@@ -4,7 +4,6 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-use sf_train::deep::config::{ActionSpace, Head, Layout};
 use sf_train::deep::method::one_hot;
 use sf_train::deep::net::NetShape;
 use sf_train::deep::policy::SfPolicy;
@@ -21,17 +20,7 @@ fn repo(path: &str) -> PathBuf {
 
 /// A small untrained continuous network, exported to a kind-4 blob in `dir`.
 fn continuous_blob(dir: &std::path::Path) -> PathBuf {
-    let shape = NetShape {
-        inputs: 6,
-        hidden: vec![16, 16],
-        policies: 2,
-        actions: 6,
-        features: 12,
-        layout: Layout::Shared,
-        head: Head::Plain,
-        task_inputs: 0,
-        action_space: ActionSpace::Continuous,
-    };
+    let shape = NetShape::continuous_reacher(vec![16, 16], 2);
     let policy = SfPolicy::untrained(&shape, 9).unwrap();
     let tasks = vec![one_hot(0), one_hot(1)];
     let calib = rollout_states(&policy, &tasks, &Default::default(), &tasks, 300, 0.1, 2).unwrap();

@@ -15,7 +15,6 @@ mod common;
 
 use common::{near_readme, readme_feature_flash, repo};
 
-use sf_train::deep::config::{ActionSpace, Head, Layout};
 use sf_train::deep::method::one_hot;
 use sf_train::deep::net::NetShape;
 use sf_train::deep::policy::SfPolicy;
@@ -31,17 +30,7 @@ use sf_train::reacher::config::{ReacherConfig, TRAIN_TARGETS};
 /// An untrained continuous reacher network at the shipped width, exported, and its golden
 /// vectors: the 8 test tasks × 80 held-out states.
 fn untrained_blob() -> (Vec<u8>, Golden) {
-    let shape = NetShape {
-        inputs: 6,
-        hidden: vec![64, 64],
-        policies: 4,
-        actions: 6,
-        features: 12,
-        layout: Layout::Shared,
-        head: Head::Plain,
-        task_inputs: 0,
-        action_space: ActionSpace::Continuous,
-    };
+    let shape = NetShape::continuous_reacher(vec![64, 64], 4);
     let policy = SfPolicy::untrained(&shape, 11).unwrap();
     let cfg = ReacherConfig::default();
     let train: Vec<Vec<f64>> = TRAIN_TARGETS.iter().map(|&k| one_hot(k)).collect();

@@ -40,6 +40,23 @@ fn is_zero(n: &usize) -> bool {
 }
 
 impl NetShape {
+    /// A continuous reacher network: the 6 observation inputs, one shared trunk of `hidden`,
+    /// `policies` plain heads of ψ's coefficients in the quadratic action basis (6 × 12).
+    pub fn continuous_reacher(hidden: Vec<usize>, policies: usize) -> NetShape {
+        use crate::reacher::config::{FEATURES, OBS_DIM};
+        NetShape {
+            inputs: OBS_DIM,
+            hidden,
+            policies,
+            actions: sf_infer::action_box::COEFFICIENTS,
+            features: FEATURES,
+            layout: Layout::Shared,
+            head: Head::Plain,
+            task_inputs: 0,
+            action_space: ActionSpace::Continuous,
+        }
+    }
+
     /// Number of trunks: 1 shared or one per policy.
     pub fn trunks(&self) -> usize {
         match self.layout {
