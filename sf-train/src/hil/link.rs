@@ -202,3 +202,39 @@ impl Drop for Link {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sf_infer::wire::encode;
+
+    /// A device of the previous protocol (2, before `ContinuousAction`) is named by its
+    /// version, never misread; this host's own version passes.
+    #[test]
+    fn a_ready_of_another_protocol_version_is_named() {
+        let ready = |protocol| DeviceMsg::Ready {
+            protocol,
+            kind: 1,
+            policies: 4,
+            actions: 9,
+            features: 12,
+            inputs: 6,
+            blob_crc: 7,
+            slot_seq: 0,
+        };
+        let mut bytes = Vec::new();
+        for p in [PROTOCOL_VERSION - 1, PROTOCOL_VERSION] {
+            let mut buf = [0u8; MAX_FRAME];
+            bytes.extend_from_slice(encode(&ready(p), &mut buf).unwrap_or(&[]));
+        }
+        let (tx, rx) = channel();
+        read_frames(&bytes[..], tx);
+        let got: Vec<Incoming> = rx.try_iter().collect();
+        assert_eq!(
+            got,
+            vec![Incoming::OtherProtocol(PROTOCOL_VERSION - 1), Incoming::Msg(ready(PROTOCOL_VERSION))]
+        );
+        let e = Incoming::protocol_error(2).to_string();
+        assert!(e.starts_with("the device speaks serial protocol version 2, this host version 3"), "{e}");
+    }
+}
