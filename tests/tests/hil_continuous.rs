@@ -12,9 +12,9 @@
 use std::time::Duration;
 
 use sf_train::deep::config::{ActionSpace, Head, Layout};
+use sf_train::deep::method::one_hot;
 use sf_train::deep::net::NetShape;
 use sf_train::deep::policy::SfPolicy;
-use sf_train::deep::method::one_hot;
 use sf_train::hil::image::Slot;
 use sf_train::hil::{firmware_for_blob, run, Board, HilOptions};
 use sf_train::quant::calib::{calibration_seed, held_out_seed, rollout_states};
@@ -92,7 +92,11 @@ fn the_continuous_model_is_bit_exact_on_every_board_and_fits_the_m0() {
         let name = board.name();
         assert_eq!((r.decisions, r.mismatches), (800, 0), "{name}: device differs from host");
         // Each golden decision is replayed folded and unfolded.
-        assert_eq!((r.golden_checked, r.golden_mismatches), (2 * golden.decisions.len(), 0), "{name}: golden vectors");
+        assert_eq!(
+            (r.golden_checked, r.golden_mismatches),
+            (2 * golden.decisions.len(), 0),
+            "{name}: golden vectors"
+        );
         for t in &r.tasks {
             assert_eq!(t.r#return.to_bits(), t.host_return.to_bits(), "{name}: return for {:?}", t.w);
         }

@@ -151,8 +151,8 @@ pub fn eval(
     json: bool,
     learn_steps: Option<usize>,
 ) -> anyhow::Result<ExitCode> {
-    use sf_train::deep::eval::{learn_w, mean_return};
-    use sf_train::deep::policy::gpi_argmax;
+    use sf_train::deep::eval::{learn_w, mean_return_of};
+    use sf_train::deep::policy::gpi_action;
     anyhow::ensure!(episodes > 0, "--episodes 0: give at least 1");
     let checkpoint = &super::resolve_input(checkpoint, "--run")?;
     let (policy, meta) = sf_train::deep::results::load_policy(checkpoint)?;
@@ -181,8 +181,9 @@ pub fn eval(
                 policy.clone()
             };
             let p = view.blocks();
-            let choose = |psi: &[f32]| gpi_argmax(psi, a, d, &w_hat, 0..p).1;
-            let learned = mean_return(&view, &meta.config.reacher, &t.w, episodes, seed, eps, choose);
+            let space = meta.shape.action_space;
+            let choose = |psi: &[f32]| gpi_action(space, psi, a, d, &w_hat, 0..p).1;
+            let learned = mean_return_of(&view, &meta.config.reacher, &t.w, episodes, seed, eps, choose)?;
             let w_error = w_hat.iter().zip(&t.w).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             out.push(serde_json::json!({
                 "w": t.w, "w_hat": w_hat, "w_error_max": w_error, "gpi_return_given_w": t.gpi_return,

@@ -85,6 +85,12 @@ pub fn export(a: &ExportCli) -> anyhow::Result<ExitCode> {
         },
     };
     let e = export_checkpoint(&checkpoint, &opts)?;
+    anyhow::ensure!(
+        !(a.report || a.json) || e.policy.shape.action_space.is_discrete(),
+        "--report and --json measure discrete decisions; {} is a continuous checkpoint: export it \
+         without them (its blob is written the same way)",
+        checkpoint.display()
+    );
     let golden = match &a.golden {
         Some(path) => Some((path, golden_vectors(&e, a.golden_obs, a.seed)?)),
         None => None,

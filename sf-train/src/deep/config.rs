@@ -72,6 +72,10 @@ pub enum Method {
     Usfa,
 }
 
+/// σ of the continuous behaviour's Gaussian exploration noise when `action_noise` is omitted:
+/// a tenth of the box's half-width.
+pub const DEFAULT_ACTION_NOISE: f64 = 0.1;
+
 fn is_fast(b: &Backend) -> bool {
     *b == Backend::Fast
 }
@@ -124,6 +128,15 @@ pub struct TrainConfig {
     /// SF-DQN or universal SFs. Omitted: SF-DQN.
     #[serde(default, skip_serializing_if = "is_sfdqn")]
     pub method: Method,
+    /// The 9 sign torques, or the torque box `[−1, 1]²` (trained by [`crate::deep::continuous`],
+    /// with `method = "sfdqn"`). Omitted: discrete.
+    #[serde(default, skip_serializing_if = "ActionSpace::is_discrete")]
+    pub action_space: ActionSpace,
+    /// Continuous actions only: the standard deviation σ of the Gaussian noise added to each
+    /// component of the greedy torque while training, before the policy clips it to the box.
+    /// Omitted: [`DEFAULT_ACTION_NOISE`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action_noise: Option<f64>,
     /// The universal network's task distribution (read when `method = "usfa"`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub usfa: Option<crate::deep::usfa::UsfaConfig>,
@@ -169,6 +182,8 @@ impl Default for TrainConfig {
             head: Head::Plain,
             double_target: false,
             method: Method::Sfdqn,
+            action_space: ActionSpace::Discrete,
+            action_noise: None,
             usfa: None,
             backend: Backend::Fast,
             eval_every: 10_000,
@@ -274,10 +289,48 @@ impl TrainConfig {
         } else if self.usfa.is_some() {
             return Err("[usfa] is read only with method = \"usfa\"".into());
         }
+        self.validate_action_space()?;
         if self.batch > self.replay {
             return Err(format!("batch = {} exceeds replay = {}", self.batch, self.replay));
         }
         self.reacher.validate()
+    }
+
+    /// The keys that continuous actions constrain, each refusal naming them.
+    fn validate_action_space(&self) -> Result<(), String> {
+        if self.action_space.is_discrete() {
+            return match self.action_noise {
+                Some(_) => Err("action_noise is read only with action_space = \"continuous\"".into()),
+                None => Ok(()),
+            };
+        }
+        if self.method == Method::Usfa {
+            return Err(
+                "action_space = \"continuous\" is trained with method = \"sfdqn\"; method = \"usfa\" \
+                        has no continuous version"
+                    .into(),
+            );
+        }
+        if self.head != Head::Plain {
+            return Err("action_space = \"continuous\" takes plain heads (a dueling head's mean over \
+                        actions has no meaning over basis coefficients): drop head"
+                .into());
+        }
+        if self.backend == Backend::Fast {
+            return Err("action_space = \"continuous\" is trained on candle: set backend = \"candle\" \
+                        (backend = \"fast\" has no continuous update)"
+                .into());
+        }
+        let sigma = self.action_noise();
+        if !(sigma.is_finite() && sigma >= 0.0) {
+            return Err(format!("action_noise = {sigma} must be finite and at least 0"));
+        }
+        Ok(())
+    }
+
+    /// σ of the continuous behaviour's exploration noise ([`TrainConfig::action_noise`]).
+    pub fn action_noise(&self) -> f64 {
+        self.action_noise.unwrap_or(DEFAULT_ACTION_NOISE)
     }
 
     /// The learning rate at environment step `step` (see [`TrainConfig::lr_final`]).

@@ -5,9 +5,12 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use super::policy::{gpi_argmax, SfPolicy};
+use super::config::ActionSpace;
+use super::continuous::uniform_box;
+use super::method::Action;
+use super::policy::{gpi_action, SfPolicy};
 use crate::env::Env;
-use crate::reacher::config::{ReacherConfig, ACTIONS, FEATURES};
+use crate::reacher::config::{ReacherConfig, ACTIONS, FEATURES, TARGETS};
 use crate::reacher::env::Reacher;
 
 /// Seed of evaluation episode `k`: disjoint from training episodes.
@@ -15,36 +18,102 @@ pub fn eval_seed(seed: u64, k: usize) -> u64 {
     0xE7A1_0000_0000_0000 ^ (seed << 20) ^ k as u64
 }
 
-/// Undiscounted return `Σ_t φ_tᵀ w` of one episode, acting by `choose(Ψ̂(s), env)` with
-/// probability 1 − ε and uniformly otherwise (`env` lets a chooser read the raw state).
-pub fn episode_return(
+/// Steps at the end of each episode over which [`Episode::tail_distance`] averages.
+pub const TAIL_STEPS: usize = 20;
+
+/// One evaluation episode.
+#[derive(Debug, Clone, Copy)]
+pub struct Episode {
+    /// Undiscounted return `Σ_t φ_tᵀ w`.
+    pub ret: f64,
+    /// The mean distance (m) from the tip, after each step, to the target over the episode's
+    /// last [`TAIL_STEPS`] steps; `None` without a target.
+    pub tail_distance: Option<f64>,
+}
+
+/// A uniformly random action of `space`: an index of the grid, or a torque of the box.
+pub fn random_action(space: ActionSpace, rng: &mut impl Rng) -> Action {
+    match space {
+        ActionSpace::Discrete => Action::Index(rng.random_range(0..ACTIONS)),
+        ActionSpace::Continuous => Action::Box(uniform_box(rng)),
+    }
+}
+
+/// One episode, acting by `choose(Ψ̂(s), env)` with probability 1 − ε and uniformly at random
+/// (in the policy's action space) otherwise (`env` lets a chooser read the raw state); the tip's
+/// distance to `target` is followed when one is given.
+pub fn episode(
     policy: &SfPolicy,
     env: &mut Reacher,
     w: &[f64],
+    target: Option<[f64; 2]>,
     seed: u64,
     epsilon: f64,
-    choose: &mut dyn FnMut(&[f32], &Reacher) -> usize,
-) -> f64 {
+    choose: &mut dyn FnMut(&[f32], &Reacher) -> Action,
+) -> anyhow::Result<Episode> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xACE);
     let mut obs = env.reset(seed);
     let mut phi = [0.0; FEATURES];
     let mut ret = 0.0;
+    let mut distances = Vec::new();
     loop {
         let a = if rng.random::<f64>() < epsilon {
-            rng.random_range(0..ACTIONS)
+            random_action(policy.shape.action_space, &mut rng)
         } else {
             choose(&policy.psi(&obs), env)
         };
-        let (next, done) = env.step(a, &mut phi);
+        let (next, done) = match a {
+            Action::Index(i) => env.step(i, &mut phi),
+            Action::Box(a) => env.step_continuous(a, &mut phi)?,
+        };
         ret += phi.iter().zip(w).map(|(p, w)| p * w).sum::<f64>();
+        if let Some(t) = target {
+            let tip = env.tip();
+            distances.push((tip[0] - t[0]).hypot(tip[1] - t[1]));
+        }
         if done {
-            return ret;
+            let tail = &distances[distances.len().saturating_sub(TAIL_STEPS)..];
+            let tail_distance = target.map(|_| tail.iter().sum::<f64>() / tail.len().max(1) as f64);
+            return Ok(Episode { ret, tail_distance });
         }
         obs = next;
     }
 }
 
-/// Mean return over `episodes` evaluation episodes.
+/// The `episodes` evaluation episodes of `seed`, acting by `choose(Ψ̂(s))`.
+#[allow(clippy::too_many_arguments)]
+pub fn episodes(
+    policy: &SfPolicy,
+    cfg: &ReacherConfig,
+    w: &[f64],
+    target: Option<[f64; 2]>,
+    episodes: usize,
+    seed: u64,
+    epsilon: f64,
+    mut choose: impl FnMut(&[f32]) -> Action,
+) -> anyhow::Result<Vec<Episode>> {
+    let mut env = Reacher::new(cfg.clone()).map_err(anyhow::Error::msg)?;
+    (0..episodes)
+        .map(|k| episode(policy, &mut env, w, target, eval_seed(seed, k), epsilon, &mut |psi, _| choose(psi)))
+        .collect()
+}
+
+/// Mean return over `episodes` evaluation episodes, acting by `choose(Ψ̂(s))`.
+pub fn mean_return_of(
+    policy: &SfPolicy,
+    cfg: &ReacherConfig,
+    w: &[f64],
+    n: usize,
+    seed: u64,
+    epsilon: f64,
+    choose: impl FnMut(&[f32]) -> Action,
+) -> anyhow::Result<f64> {
+    let runs = episodes(policy, cfg, w, None, n, seed, epsilon, choose)?;
+    Ok(runs.iter().map(|e| e.ret).sum::<f64>() / n as f64)
+}
+
+/// Mean return over `episodes` evaluation episodes of a discrete policy choosing an action
+/// index (NaN if the environment's constants are invalid).
 pub fn mean_return(
     policy: &SfPolicy,
     cfg: &ReacherConfig,
@@ -54,11 +123,39 @@ pub fn mean_return(
     epsilon: f64,
     mut choose: impl FnMut(&[f32]) -> usize,
 ) -> f64 {
-    let Ok(mut env) = Reacher::new(cfg.clone()) else { return f64::NAN };
-    (0..episodes)
-        .map(|k| episode_return(policy, &mut env, w, eval_seed(seed, k), epsilon, &mut |psi, _| choose(psi)))
-        .sum::<f64>()
-        / episodes as f64
+    mean_return_of(policy, cfg, w, episodes, seed, epsilon, |psi| Action::Index(choose(psi)))
+        .unwrap_or(f64::NAN)
+}
+
+/// The target of a one-hot task (`w = e_k`, target k of [`TARGETS`]); `None` for any other w.
+pub fn one_hot_target(w: &[f64]) -> Option<usize> {
+    let k = w.iter().position(|&x| x == 1.0)?;
+    let rest_zero = w.iter().enumerate().all(|(i, &x)| i == k || x == 0.0);
+    (rest_zero && w.len() == TARGETS.len()).then_some(k)
+}
+
+/// The spread over episodes of the tip's distance to the task's target, each episode's
+/// distance the mean over its last [`TAIL_STEPS`] steps, in cm.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct TipDistance {
+    /// The target's index in [`TARGETS`].
+    pub target: usize,
+    /// Median over episodes.
+    pub median_cm: f64,
+    /// 90th percentile over episodes (linear interpolation between order statistics).
+    pub p90_cm: f64,
+}
+
+/// The `q`-quantile of `xs` by linear interpolation between order statistics (NumPy's default).
+pub fn quantile(xs: &[f64], q: f64) -> f64 {
+    let mut v = xs.to_vec();
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let pos = q * (v.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
 }
 
 /// One task's evaluation.
@@ -72,6 +169,9 @@ pub struct TaskEval {
     pub source_returns: Vec<f64>,
     /// Uniformly random actions.
     pub random_return: f64,
+    /// GPI's tip distance to the task's target over the last [`TAIL_STEPS`] steps of each
+    /// episode; null unless w is one-hot.
+    pub tip_distance: Option<TipDistance>,
     /// A universal network's own policy for the task, greedy for ψ̂(s, a, w)ᵀw alone (GPI over
     /// C = {w} without the sources); absent for SF-DQN.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -102,11 +202,12 @@ pub fn evaluate(
     sources: &[Vec<f64>],
     cfg: &ReacherConfig,
     ws: &[Vec<f64>],
-    episodes: usize,
+    n: usize,
     seed: u64,
     epsilon: f64,
 ) -> anyhow::Result<EvalReport> {
     let (a, d) = (policy.shape.actions, policy.shape.features);
+    let space = policy.shape.action_space;
     let p = sources.len();
     let universal = policy.shape.is_universal();
     let tasks = ws
@@ -123,36 +224,46 @@ pub fn evaluate(
             };
             let blocks = policy.blocks();
             let (mut decisions, mut own_wins) = (0usize, 0usize);
-            let gpi_return = mean_return(policy, cfg, w, episodes, seed, epsilon, |psi| {
-                let (j, action, _) = gpi_argmax(psi, a, d, w, 0..blocks);
+            let target = one_hot_target(w);
+            let gpi = episodes(policy, cfg, w, target.map(|k| TARGETS[k]), n, seed, epsilon, |psi| {
+                let (j, action) = gpi_action(space, psi, a, d, w, 0..blocks);
                 decisions += 1;
                 own_wins += usize::from(j == 0);
                 action
+            })?;
+            let gpi_return = gpi.iter().map(|e| e.ret).sum::<f64>() / n as f64;
+            let tip_distance = target.map(|k| {
+                let cm: Vec<f64> = gpi.iter().filter_map(|e| e.tail_distance).map(|m| 100.0 * m).collect();
+                TipDistance { target: k, median_cm: quantile(&cm, 0.5), p90_cm: quantile(&cm, 0.9) }
             });
             let own_z_share = universal.then(|| own_wins as f64 / decisions.max(1) as f64);
             let source_returns = (0..p)
                 .map(|j| {
                     let b = first_source + j;
-                    mean_return(policy, cfg, w, episodes, seed, epsilon, |psi| {
-                        gpi_argmax(psi, a, d, &sources[j], b..=b).1
+                    mean_return_of(policy, cfg, w, n, seed, epsilon, |psi| {
+                        gpi_action(space, psi, a, d, &sources[j], b..b + 1).1
                     })
                 })
-                .collect();
-            let own_z_return = universal.then(|| {
-                mean_return(policy, cfg, w, episodes, seed, epsilon, |psi| gpi_argmax(psi, a, d, w, 0..1).1)
-            });
-            let random_return = mean_return(policy, cfg, w, episodes, seed, 1.0, |_| 0);
+                .collect::<anyhow::Result<_>>()?;
+            let own_z_return = match universal {
+                true => Some(mean_return_of(policy, cfg, w, n, seed, epsilon, |psi| {
+                    gpi_action(space, psi, a, d, w, 0..1).1
+                })?),
+                false => None,
+            };
+            let random_return = mean_return_of(policy, cfg, w, n, seed, 1.0, |_| Action::Index(0))?;
             Ok(TaskEval {
                 w: w.clone(),
                 gpi_return,
                 source_returns,
                 random_return,
+                tip_distance,
                 own_z_return,
                 own_z_share,
             })
         })
         .collect::<anyhow::Result<_>>()?;
-    Ok(EvalReport { episodes, seed, epsilon, tasks })
+    Ok(EvalReport { episodes: n, seed, epsilon, tasks })
 }
 
 /// `--learn-w`: regresses ŵ from `steps` transitions of the random policy, observing φ and the

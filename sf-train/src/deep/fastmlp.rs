@@ -131,6 +131,8 @@ pub fn unsupported(shape: &NetShape, double_target: bool) -> Option<&'static str
         Some("dueling heads")
     } else if double_target {
         Some("double targets")
+    } else if !shape.action_space.is_discrete() {
+        Some("continuous actions")
     } else {
         None
     }

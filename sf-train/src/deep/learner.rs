@@ -13,7 +13,7 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
 
-use super::config::{Backend, TrainConfig};
+use super::config::{ActionSpace, Backend, TrainConfig};
 use super::fastmlp::{self, Bootstrap, FastSf};
 use super::method::{NotFinite, Update};
 use super::net::{all_finite, copy_vars, seeded_init, NetShape, SfNet};
@@ -126,19 +126,42 @@ impl Learner {
         boot: &Tensor,
         active: usize,
     ) -> candle_core::Result<Tensor> {
-        let (b, p, d) = (batch.action.len(), self.shape.policies, self.shape.features);
+        let (b, p, d) = (batch.next_obs.len() / self.shape.inputs, self.shape.policies, self.shape.features);
         let dev = Device::Cpu;
         let obs = Tensor::from_slice(&batch.obs, (b, self.shape.inputs), &dev)?;
         let phi = Tensor::from_slice(&batch.phi, (b, 1, d), &dev)?;
-        let act = Tensor::from_slice(&batch.action, (b, 1, 1, 1), &dev)?
-            .broadcast_as((b, p, 1, d))?
-            .contiguous()?;
-        let pred = self.net.forward(&obs)?.gather(&act, 2)?.squeeze(2)?;
+        let pred = self.at_actions(&self.net.forward(&obs)?, batch)?;
         let y = phi.broadcast_add(&(boot * self.gamma)?)?;
         let mask: Vec<f32> = (0..p).map(|j| if j < active { 1.0 } else { 0.0 }).collect();
         let mask = Tensor::from_vec(mask, (1, p, 1), &dev)?;
         let err = (pred - y)?.sqr()?.broadcast_mul(&mask)?;
         err.sum_all()? / (b * active * d) as f64
+    }
+
+    /// ψ̂(s, a) at each sample's stored action, `[B, P, d]`, from a network output `out` of
+    /// `[B, P, A, d]`: the row of the action's index; for a continuous network the head's
+    /// coefficients contracted with the quadratic basis of the stored torque,
+    /// `ψ̂_j(s, a)_f = Σ_k C_j,kf(s)·B_k(a)` ([`super::continuous::basis`]).
+    pub(crate) fn at_actions(&self, out: &Tensor, batch: &Batch) -> candle_core::Result<Tensor> {
+        let (b, p, a, d) = out.dims4()?;
+        match self.shape.action_space {
+            ActionSpace::Discrete => {
+                let act = Tensor::from_slice(&batch.action, (b, 1, 1, 1), &Device::Cpu)?
+                    .broadcast_as((b, p, 1, d))?;
+                out.gather(&act.contiguous()?, 2)?.squeeze(2)
+            }
+            ActionSpace::Continuous => {
+                let basis: Vec<f32> = batch
+                    .action_box
+                    .chunks_exact(2)
+                    .flat_map(|x| {
+                        super::continuous::basis([f64::from(x[0]), f64::from(x[1])]).map(|v| v as f32)
+                    })
+                    .collect();
+                let basis = Tensor::from_vec(basis, (b, 1, a, 1), &Device::Cpu)?;
+                out.broadcast_mul(&basis)?.sum(2)
+            }
+        }
     }
 
     /// [`Learner::descend`] by the fast update, the bootstrap action chosen by `boot`.

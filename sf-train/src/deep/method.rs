@@ -17,10 +17,9 @@
 //!   method differs in its targets (SF-DQN: one bootstrap per policy; USFA: one per drawn z), not
 //!   in how transitions are drawn.
 //! - **`act` returns an [`Action`]**, which the loop hands to the environment and the replay
-//!   without looking inside. Today every method acts by index into the reacher's torque grid; a
-//!   continuous method (`ψ_j(s, a) = C_j(s)·B(a)` over the torque box, its greedy step the
-//!   maximum of a quadratic in a) adds an `Action` variant holding the torque, a replay column for
-//!   it, and the environment's step for it; no method already here changes. ε and exploration
+//!   without looking inside: an index into the reacher's torque grid, or a torque in the box
+//!   ([`super::continuous`], `ψ_j(s, a) = C_j(s)·B(a)`, its greedy step the maximum of a
+//!   quadratic in a), which has its own replay column and environment step. ε and exploration
 //!   noise are the method's, since "a random action" means something different on a grid and
 //!   in a box.
 //! - **The networks are a [`Learner`]** — online and target weights by checkpoint name, the
@@ -35,7 +34,8 @@
 
 use rand_chacha::ChaCha8Rng;
 
-use super::config::{Method as MethodName, TrainConfig};
+use super::config::{ActionSpace, Method as MethodName, TrainConfig};
+use super::continuous::Continuous;
 use super::learner::Learner;
 use super::net::NetShape;
 use super::replay::Batch;
@@ -69,10 +69,13 @@ pub fn one_hot(k: usize) -> Vec<f64> {
 
 /// What a method chose to do at one environment step; the environment and the replay take it
 /// as it is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Action {
     /// One of the reacher's `ACTIONS` torque pairs, by index (stored in the replay as u32).
     Index(usize),
+    /// A point of the torque box `[−1, 1]²` (stored in the replay as two f32 columns). A method
+    /// never returns one outside the box: the environment refuses it.
+    Box([f64; 2]),
 }
 
 /// What a checkpoint records of the method, and what resuming rebuilds it from.
@@ -159,10 +162,15 @@ pub trait Method {
     }
 }
 
-/// The method `cfg.method` names, for `objective`.
+/// The method `cfg.method` and `cfg.action_space` name, for `objective`.
 pub fn build(cfg: &TrainConfig, objective: Objective) -> anyhow::Result<Box<dyn Method>> {
-    Ok(match cfg.method {
-        MethodName::Sfdqn => Box::new(SfDqn::new(cfg, objective)?),
-        MethodName::Usfa => Box::new(Usfa::new(cfg, objective)?),
+    Ok(match (cfg.method, cfg.action_space) {
+        (MethodName::Sfdqn, ActionSpace::Discrete) => Box::new(SfDqn::new(cfg, objective)?),
+        (MethodName::Sfdqn, ActionSpace::Continuous) => Box::new(Continuous::new(cfg, objective)?),
+        (MethodName::Usfa, ActionSpace::Discrete) => Box::new(Usfa::new(cfg, objective)?),
+        (MethodName::Usfa, ActionSpace::Continuous) => anyhow::bail!(
+            "action_space = \"continuous\" is trained with method = \"sfdqn\"; method = \"usfa\" has no \
+             continuous version"
+        ),
     })
 }

@@ -3,7 +3,8 @@
 
 use candle_nn::VarMap;
 
-use super::config::{Head, Layout};
+use super::config::{ActionSpace, Head, Layout};
+use super::method::Action;
 use super::net::NetShape;
 
 /// One dense layer, `y = W x + b`, `W` row-major `[out][in]`.
@@ -225,6 +226,28 @@ pub fn gpi_box(
         }
     }
     best
+}
+
+/// The GPI action of a network whose actions are of kind `space`: `(block, action)` of
+/// [`gpi_argmax`] over the `actions` indices, or of [`gpi_box`] over the torque box.
+pub fn gpi_action(
+    space: ActionSpace,
+    psi: &[f32],
+    actions: usize,
+    features: usize,
+    w: &[f64],
+    policies: impl Iterator<Item = usize>,
+) -> (usize, Action) {
+    match space {
+        ActionSpace::Discrete => {
+            let (j, a, _) = gpi_argmax(psi, actions, features, w, policies);
+            (j, Action::Index(a))
+        }
+        ActionSpace::Continuous => {
+            let (j, a, _) = gpi_box(psi, features, w, policies);
+            (j, Action::Box(a))
+        }
+    }
 }
 
 /// `Q_j(a) = ψ̂_j(a)ᵀ w` for the listed policies: `(policy, action, q)` of the GPI argmax, ties to

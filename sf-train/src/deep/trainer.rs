@@ -105,7 +105,7 @@ impl Trainer {
         let mut env = Reacher::new(cfg.reacher.clone()).map_err(anyhow::Error::msg)?;
         let obs = env.reset(episode_seed(cfg.seed, 0));
         Ok(Trainer {
-            replay: Replay::new(cfg.replay, method.spec().shape.features),
+            replay: Replay::new(cfg.replay, method.spec().shape.features, method.spec().shape.action_space),
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
             method,
             cfg,
@@ -149,7 +149,8 @@ impl Trainer {
         t.method.learner_mut().load(&dir)?;
         let replay = dir.join(checkpoint::REPLAY_FILE);
         if replay.exists() {
-            t.replay = Replay::load(&replay, t.cfg.replay, t.method.spec().shape.features)?;
+            let shape = &t.method.spec().shape;
+            t.replay = Replay::load(&replay, t.cfg.replay, shape.features, shape.action_space)?;
         } else {
             eprintln!(
                 "warning: {} has no {}; resuming with an empty replay buffer (only new transitions \
@@ -259,7 +260,7 @@ impl Trainer {
             // The task of this step; the counters below advance after it.
             let task = self.task();
             let a = self.method.act(&self.obs, task, self.cfg.epsilon_train, &mut self.rng)?;
-            let (next, done) = step(&mut self.env, a, &mut phi);
+            let (next, done) = step(&mut self.env, a, &mut phi)?;
             if self.poison_features_at_step == Some(self.step) {
                 phi[0] = f64::NAN;
             }
@@ -267,7 +268,7 @@ impl Trainer {
                 return Err(self.non_finite("features").into());
             }
             let f = self.method.features(&phi);
-            self.replay.push(&self.obs, a, &f, &next);
+            self.replay.push(&self.obs, a, &f, &next)?;
             self.obs =
                 if done { self.env.reset(episode_seed(self.cfg.seed, self.step as u64 + 1)) } else { next };
             self.step += 1;
@@ -320,11 +321,13 @@ fn lend(rng: &mut ChaCha8Rng, index: usize, poison_at: Option<usize>, task: usiz
     Update { task, lr, index, poison: poison_at == Some(index), rng }
 }
 
-/// One environment step with a method's action.
-fn step(env: &mut Reacher, a: Action, phi: &mut [f64; FEATURES]) -> (Observation, bool) {
-    match a {
+/// One environment step with a method's action: by index on the torque grid, or a torque of
+/// the box (which the environment refuses outside it; a method never sends one).
+fn step(env: &mut Reacher, a: Action, phi: &mut [f64; FEATURES]) -> anyhow::Result<(Observation, bool)> {
+    Ok(match a {
         Action::Index(i) => env.step(i, phi),
-    }
+        Action::Box(a) => env.step_continuous(a, phi)?,
+    })
 }
 
 /// The seed of the episode that starts after `step` environment steps of a run.

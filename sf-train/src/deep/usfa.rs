@@ -164,6 +164,7 @@ pub fn expand(batch: &Batch, zs: &[Vec<f64>]) -> (Batch, Vec<f32>) {
     let mut out = Batch {
         obs: Vec::with_capacity(rows * (obs_dim + FEATURES)),
         action: Vec::with_capacity(rows),
+        action_box: Vec::new(),
         phi: Vec::with_capacity(rows * d),
         next_obs: Vec::with_capacity(rows * (obs_dim + FEATURES)),
     };

@@ -115,10 +115,10 @@ fn fill_random(
     let mut phi = [0.0; FEATURES];
     for _ in 0..n {
         let a = method.random_action(rng);
-        let (next, done) = step(env, a, &mut phi);
+        let (next, done) = step(env, a, &mut phi)?;
         anyhow::ensure!(phi.iter().chain(&next).all(|x| x.is_finite()), "the reacher gave a non-finite step");
         let f = method.features(&phi);
-        replay.push(obs, a, &f, &next);
+        replay.push(obs, a, &f, &next)?;
         *obs = if done { env.reset(episode_seed(seed, replay.len() as u64)) } else { next };
     }
     Ok(())
@@ -130,7 +130,8 @@ fn fill_random(
 pub(crate) fn random_replay(method: &dyn Method, cfg: &TrainConfig, n: usize) -> (Replay, ChaCha8Rng) {
     let mut env = Reacher::new(cfg.reacher.clone()).unwrap();
     let mut obs = env.reset(episode_seed(cfg.seed, 0));
-    let mut replay = Replay::new(cfg.replay, method.spec().shape.features);
+    let shape = &method.spec().shape;
+    let mut replay = Replay::new(cfg.replay, shape.features, shape.action_space);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     fill_random(method, &mut env, &mut obs, &mut replay, &mut rng, cfg.seed, n).unwrap();
     (replay, rng)
