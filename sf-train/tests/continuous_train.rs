@@ -17,7 +17,7 @@ fn tiny() -> TrainConfig {
         steps_per_task: 500,
         warmup: 300,
         hidden: vec![16, 16],
-        eval_every: 250,
+        eval_every: 500,
         eval_episodes: 1,
         checkpoint_every: 200,
         action_space: ActionSpace::Continuous,
@@ -49,7 +49,7 @@ fn a_continuous_run_trains_and_resumes_to_the_uninterrupted_bits() {
     assert_eq!((meta.step, meta.updates), (2000, 2000 - 300 + 1));
     assert_eq!(meta.shape.action_space, ActionSpace::Continuous);
     assert_eq!(meta.shape.actions, 6);
-    assert!(meta.history.iter().all(|h| h.eval_return.is_finite() && (h.step < 300 || h.loss.is_finite())));
+    assert!(meta.history.iter().all(|h| h.eval_return.is_finite() && h.loss.is_finite()));
     let task0: Vec<f64> =
         meta.history.iter().filter(|h| h.task == 0 && h.loss.is_finite()).map(|h| h.loss).collect();
     assert!(!task0.is_empty());
@@ -112,12 +112,8 @@ fn a_continuous_run_trains_and_resumes_to_the_uninterrupted_bits() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let f = &v["files"][0];
-    assert_eq!(
-        (f["valid"].as_bool(), f["details"]["kind"].as_str()),
-        (Some(true), Some("continuous")),
-        "{f}"
-    );
-    assert_eq!(f["details"]["header"]["kind_byte"], 4);
+    assert_eq!((f["valid"].as_bool(), f["kind"].as_str()), (Some(true), Some("continuous")), "{f}");
+    assert_eq!(f["header"]["kind_byte"], 4);
     let refused = Command::new(bin)
         .args(["reacher", "export", "--checkpoint", whole.to_str().unwrap(), "--out"])
         .args([whole.join("r.bin").to_str().unwrap(), "--calib", "64", "--report"])

@@ -80,6 +80,21 @@ pub fn episode(
     }
 }
 
+/// Undiscounted return `Σ_t φ_tᵀ w` of one episode of a discrete policy, acting by
+/// `choose(Ψ̂(s), env)` with probability 1 − ε and uniformly otherwise ([`episode`] with an
+/// action index; a discrete step cannot fail).
+pub fn episode_return(
+    policy: &SfPolicy,
+    env: &mut Reacher,
+    w: &[f64],
+    seed: u64,
+    epsilon: f64,
+    choose: &mut dyn FnMut(&[f32], &Reacher) -> usize,
+) -> f64 {
+    let mut index = |psi: &[f32], env: &Reacher| Action::Index(choose(psi, env));
+    episode(policy, env, w, None, seed, epsilon, &mut index).map_or(f64::NAN, |e| e.ret)
+}
+
 /// The `episodes` evaluation episodes of `seed`, acting by `choose(Ψ̂(s))`.
 #[allow(clippy::too_many_arguments)]
 pub fn episodes(
