@@ -299,3 +299,76 @@ pub fn learn_w(cfg: &ReacherConfig, w: &[f64], steps: usize, seed: u64) -> anyho
     }
     Ok(crate::tabular::regress::fit_w(&phis, &rewards)?)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_interpolate_between_order_statistics() {
+        // Sorted 1, 2, 4, 8: the median sits halfway between 2 and 4; the 90th percentile at
+        // position 0.9·3 = 2.7, i.e. 4 + 0.7·(8 − 4).
+        let xs = [8.0, 1.0, 4.0, 2.0];
+        assert_eq!(quantile(&xs, 0.5), 3.0);
+        assert!((quantile(&xs, 0.9) - 6.8).abs() < 1e-12);
+        assert_eq!(quantile(&[5.0], 0.9), 5.0);
+        assert!(quantile(&[], 0.5).is_nan());
+    }
+
+    #[test]
+    fn only_a_one_hot_task_has_a_target() {
+        let mut w = vec![0.0; TARGETS.len()];
+        assert_eq!(one_hot_target(&w), None);
+        w[7] = 1.0;
+        assert_eq!(one_hot_target(&w), Some(7));
+        w[2] = 0.5;
+        assert_eq!(one_hot_target(&w), None);
+        assert_eq!(one_hot_target(&[1.0, 0.0]), None);
+    }
+
+    /// The tail distance is the mean over the last 20 steps of the distance from the tip (as
+    /// the environment reports it after each step) to the target, recomputed here by stepping
+    /// a second environment with the same actions.
+    #[test]
+    fn the_tail_distance_is_the_mean_over_the_last_steps() {
+        use crate::deep::net::NetShape;
+        let shape = NetShape {
+            inputs: 6,
+            hidden: vec![8],
+            policies: 1,
+            actions: ACTIONS,
+            features: FEATURES,
+            layout: crate::deep::config::Layout::Shared,
+            head: crate::deep::config::Head::Plain,
+            task_inputs: 0,
+            action_space: ActionSpace::Discrete,
+        };
+        let policy = SfPolicy::untrained(&shape, 1).unwrap();
+        let cfg = ReacherConfig::default();
+        let (mut env, mut twin) = (Reacher::new(cfg.clone()).unwrap(), Reacher::new(cfg).unwrap());
+        let target = TARGETS[9];
+        let mut t = 0usize;
+        let mut taken = Vec::new();
+        let mut choose = |_: &[f32], _: &Reacher| {
+            t += 1;
+            let a = Action::Index((t * 7) % ACTIONS);
+            taken.push(a);
+            a
+        };
+        let e = episode(&policy, &mut env, &[0.0; FEATURES], Some(target), 3, 0.0, &mut choose).unwrap();
+        twin.reset(3);
+        let mut phi = [0.0; FEATURES];
+        let mut d = Vec::new();
+        for a in &taken {
+            let Action::Index(i) = *a else { unreachable!() };
+            twin.step(i, &mut phi);
+            let tip = twin.tip_from_angles();
+            d.push(((tip[0] - target[0]).powi(2) + (tip[1] - target[1]).powi(2)).sqrt());
+        }
+        assert_eq!(d.len(), 100);
+        let want = d[80..].iter().sum::<f64>() / 20.0;
+        let got = e.tail_distance.unwrap();
+        assert!((got - want).abs() < 1e-6, "{got} vs {want}");
+        assert_eq!(e.ret, 0.0);
+    }
+}

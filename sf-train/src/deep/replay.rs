@@ -326,6 +326,11 @@ mod tests {
             r.save(&p).unwrap();
             let back = Replay::load(&p, 10, 3, ActionSpace::Discrete).unwrap();
             same(&r, &back);
+            // A discrete file holds the five tensors it held before continuous actions existed.
+            let mut names: Vec<String> =
+                candle_core::safetensors::load(&p, &Device::Cpu).unwrap().into_keys().collect();
+            names.sort();
+            assert_eq!(names, ["action", "next", "next_obs", "obs", "phi"]);
             assert_eq!(back.next, n % 10);
         }
     }
