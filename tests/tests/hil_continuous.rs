@@ -1,12 +1,13 @@
-//! The continuous model kind (blob kind 4) through the whole device path: exported from a
-//! network whose head gives ψ in the quadratic action basis, served by the firmware's feature
+//! The continuous model kind (blob kind 4) through the whole device path: a network whose head
+//! gives ψ in the quadratic action basis, served by the firmware's feature
 //! `continuous` on every board, with the reacher on the host taking the device's box actions.
 //! Every decision (action in Q12, policy, Q and certificate), the golden vectors and every
 //! return must equal `sf-infer` on the host bit for bit, and on the M0 the firmware and the
 //! blob together must fit 64 KiB of flash and 8 KiB of RAM.
 //!
-//! The network is untrained (seeded as training starts it): this checks the integers and the
-//! link, not the policy. Needs `qemu-system-arm` and the thumb targets.
+//! The model is the shipped `models/reacher-continuous.sfb` (exported from
+//! `models/continuous-ckpt`), with its golden vectors. Needs `qemu-system-arm` and the thumb
+//! targets.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
 
 use std::time::Duration;
@@ -15,37 +16,19 @@ mod common;
 
 use common::{near_readme, readme_feature_flash, repo};
 
-use sf_train::deep::method::one_hot;
-use sf_train::deep::net::NetShape;
-use sf_train::deep::policy::SfPolicy;
 use sf_train::hil::image::Slot;
 use sf_train::hil::{firmware_for_blob, run, Board, HilOptions};
-use sf_train::quant::calib::{calibration_seed, held_out_seed, rollout_states};
 use sf_train::quant::choice::Choice;
-use sf_train::quant::golden::{generate, Golden};
-use sf_train::quant::ptq::{quantize, PtqOptions};
-use sf_train::quant::{obs_fixed, test_tasks, w_fixed};
-use sf_train::reacher::config::{ReacherConfig, TRAIN_TARGETS};
-
-/// An untrained continuous reacher network at the shipped width, exported, and its golden
-/// vectors: the 8 test tasks × 80 held-out states.
-fn untrained_blob() -> (Vec<u8>, Golden) {
-    let shape = NetShape::continuous_reacher(vec![64, 64], 4);
-    let policy = SfPolicy::untrained(&shape, 11).unwrap();
-    let cfg = ReacherConfig::default();
-    let train: Vec<Vec<f64>> = TRAIN_TARGETS.iter().map(|&k| one_hot(k)).collect();
-    let calib = rollout_states(&policy, &train, &cfg, &train, 1000, 0.1, calibration_seed(0)).unwrap();
-    let q = quantize(&policy, &calib, &PtqOptions::default()).unwrap();
-    let held = rollout_states(&policy, &train, &cfg, &test_tasks(), 80, 0.03, held_out_seed(0)).unwrap();
-    let tasks = test_tasks().iter().map(|w| w_fixed(w, q.scheme.w_frac_bits).unwrap()).collect();
-    let obs = held.iter().map(|o| obs_fixed(o, q.scheme.obs_frac_bits).unwrap().to_vec()).collect();
-    let golden = generate(&q.blob, tasks, obs).unwrap();
-    (q.blob, golden)
-}
+use sf_train::quant::golden::Golden;
+use sf_train::quant::test_tasks;
 
 #[test]
 fn the_continuous_model_is_bit_exact_on_every_board_and_fits_the_m0() {
-    let (blob, golden) = untrained_blob();
+    let blob = std::fs::read(repo("models/reacher-continuous.sfb")).unwrap();
+    let golden: Golden = serde_json::from_str(
+        &std::fs::read_to_string(repo("models/reacher-continuous.golden.json")).unwrap(),
+    )
+    .unwrap();
     let discrete = std::fs::read(repo("models/reacher.sfb")).unwrap();
     let model = sf_infer::Model::from_bytes(&blob).unwrap();
     assert_eq!(model.kind(), sf_infer::ModelKind::Continuous);

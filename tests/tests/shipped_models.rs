@@ -6,6 +6,9 @@
 //! - `models/reacher-usfa.sfb`, `models/reacher-usfa.golden.json` (the universal kind):
 //!   `sf-train reacher export --run models/usfa-ckpt --out models/reacher-usfa.sfb --golden models/reacher-usfa.golden.json`
 //!   (the same defaults)
+//! - `models/reacher-continuous.sfb`, `models/reacher-continuous.golden.json` (the continuous kind):
+//!   `sf-train reacher export --run models/continuous-ckpt --out models/reacher-continuous.sfb --golden models/reacher-continuous.golden.json`
+//!   (the same defaults)
 //! - `models/seed-example.sfb`: `sf-train tabular export --mdp examples/seed.json --out models/seed-example.sfb`
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
 
@@ -47,10 +50,31 @@ fn usfa_blob_and_golden_vectors_rebuild_bit_identically() {
 }
 
 #[test]
+fn continuous_blob_and_golden_vectors_rebuild_bit_identically() {
+    let e = export_checkpoint(&repo("models/continuous-ckpt"), &ExportOptions::default()).unwrap();
+    let model = sf_infer::Model::from_bytes(&e.quantized.blob).unwrap();
+    assert_eq!(model.kind(), sf_infer::ModelKind::Continuous);
+    assert_eq!(model.policies(), 4, "the 4 training tasks' policies");
+    let shipped = std::fs::read(repo("models/reacher-continuous.sfb")).unwrap();
+    assert_eq!(e.quantized.blob.len(), shipped.len(), "blob length changed");
+    assert!(
+        e.quantized.blob == shipped,
+        "rebuilt models/reacher-continuous.sfb differs from the committed bytes"
+    );
+    let golden = golden_vectors(&e, 32, 0).unwrap();
+    let stored: Golden = serde_json::from_str(
+        &std::fs::read_to_string(repo("models/reacher-continuous.golden.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(golden, stored, "rebuilt golden vectors differ from models/reacher-continuous.golden.json");
+}
+
+#[test]
 fn golden_vectors_match_sf_infer_on_this_host() {
     for (blob, golden) in [
         ("models/reacher.sfb", "models/reacher.golden.json"),
         ("models/reacher-usfa.sfb", "models/reacher-usfa.golden.json"),
+        ("models/reacher-continuous.sfb", "models/reacher-continuous.golden.json"),
     ] {
         golden_vectors_match(blob, golden);
     }
@@ -63,6 +87,20 @@ fn golden_vectors_match(blob: &str, golden: &str) {
     assert_eq!(stored.decisions.len(), stored.tasks.len() * stored.observations.len());
     let again = generate(&blob, stored.tasks.clone(), stored.observations.clone()).unwrap();
     assert_eq!(again, stored);
+    let model = sf_infer::Model::from_bytes(&blob).unwrap();
+    if model.kind() == sf_infer::ModelKind::Continuous {
+        // Over a box the two paths' maxima sit where Q is flat, so their actions can differ
+        // while their values agree: every folded Q within 0.01 of the unfolded one (the fold's
+        // bound itself is checked in sf-infer's tests).
+        let lsb = 2f64.powi(-i32::from(model.q_frac_bits()));
+        let worst = stored.decisions.iter().map(|d| (d.folded.q() - d.unfolded.q()).abs()).max().unwrap();
+        assert!(
+            worst as f64 * lsb <= 0.01,
+            "folded and unfolded Q differ by {} in value",
+            worst as f64 * lsb
+        );
+        return;
+    }
     // The folded and unfolded paths choose the same action on most golden inputs; where they
     // differ the q values are close (the fold bound), which the sf-infer tests check.
     let same = stored.decisions.iter().filter(|d| d.folded.same_action(&d.unfolded)).count();
@@ -83,7 +121,12 @@ fn seed_example_blob_rebuilds_bit_identically() {
 /// `Model::from_bytes` and by `sf-train inspect` (its library entry point, which the CLI calls).
 #[test]
 fn every_bit_flip_and_truncation_of_the_shipped_blobs_is_rejected() {
-    for name in ["models/reacher.sfb", "models/reacher-usfa.sfb", "models/seed-example.sfb"] {
+    for name in [
+        "models/reacher.sfb",
+        "models/reacher-usfa.sfb",
+        "models/reacher-continuous.sfb",
+        "models/seed-example.sfb",
+    ] {
         let blob = std::fs::read(repo(name)).unwrap();
         assert!(sf_infer::Model::from_bytes(&blob).is_ok());
         let n = blob.len();
