@@ -8,6 +8,7 @@
 //! - [`setup`]: what the hardware-in-the-loop step needs beyond Rust, checked or installed first.
 //! - [`sweep`]: many training runs from one spec, on this machine or as a Slurm job array.
 
+pub mod baselines;
 pub mod deep;
 pub mod demo;
 pub mod env;
