@@ -33,7 +33,7 @@ fn load_config(path: &Path, seed: Option<u64>) -> anyhow::Result<TrainConfig> {
 /// these small matrices the threads cost more than they save (measured 2.3× slower with 2), so
 /// training runs on one thread unless the variable says otherwise. This runs before candle or
 /// any other thread starts, which is what makes setting the variable sound.
-fn single_thread() {
+pub(super) fn single_thread() {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }

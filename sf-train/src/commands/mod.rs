@@ -1,5 +1,6 @@
 //! One module per command group; each returns the process exit code.
 
+pub mod baseline;
 pub mod deep;
 pub mod export;
 pub mod hil;

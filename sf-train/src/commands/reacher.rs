@@ -165,6 +165,9 @@ pub enum ReacherCmd {
         #[arg(long)]
         quiet: bool,
     },
+    /// A continuous-action baseline (one-step greedy or CEM-MPC on the true simulator, or TD3
+    /// trained on the task) on each target, scored on `reacher eval`'s episode starts.
+    Baseline(super::baseline::BaselineCli),
     /// Quantize an SF-DQN checkpoint to an int8 sf-infer blob (post-training quantization).
     Export(super::export::ExportCli),
     /// Run one episode and print its constants (one `# name value` line each) and every step.
@@ -215,6 +218,7 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
             return super::deep::eval(&run, &w, episodes, seed, json, learn_w.then_some(learn_steps))
         }
         ReacherCmd::Export(a) => return super::export::export(&a),
+        ReacherCmd::Baseline(a) => return super::baseline::baseline(&a),
         ReacherCmd::Results { runs, seeds, episodes, out, epsilon, baselines } => {
             return super::deep::results(
                 &runs,
