@@ -29,6 +29,17 @@ pub enum BaselineMethod {
     Td3,
 }
 
+impl BaselineMethod {
+    /// The name `--method` takes.
+    fn name(self) -> &'static str {
+        match self {
+            BaselineMethod::Greedy1 => "greedy1",
+            BaselineMethod::Mpc => "mpc",
+            BaselineMethod::Td3 => "td3",
+        }
+    }
+}
+
 #[derive(clap::Args, Debug)]
 pub struct BaselineCli {
     /// Which baseline.
@@ -186,8 +197,8 @@ pub fn baseline(a: &BaselineCli) -> anyhow::Result<ExitCode> {
         };
         let each = |e: usize, ep: &Episode| {
             log(format!(
-                "{:?} target {k}: episode {}/{}: return {:.2}, tip {:.1} cm at the end ({:.0} s)",
-                a.method,
+                "{} target {k}: episode {}/{}: return {:.2}, tip {:.1} cm at the end ({:.0} s)",
+                a.method.name(),
                 e + 1,
                 a.episodes,
                 ep.ret,
@@ -266,8 +277,11 @@ pub fn baseline(a: &BaselineCli) -> anyhow::Result<ExitCode> {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(
-            "{:?}, {} episodes from eval seed {} ({:.0} s)",
-            report.method, report.episodes, report.eval_seed, report.wall_seconds
+            "{}, {} episodes from eval seed {} ({:.0} s)",
+            report.method.name(),
+            report.episodes,
+            report.eval_seed,
+            report.wall_seconds
         );
         println!(
             "{:>6} {:>8} {:>8} {:>10} {:>10} {:>11}",
