@@ -42,7 +42,7 @@ pub struct MpcSettings {
 
 impl Default for MpcSettings {
     fn default() -> Self {
-        MpcSettings { horizon: 15, population: 64, iterations: 5, elites: 6, init_std: 1.0, gamma: 0.9 }
+        MpcSettings { horizon: 15, population: 64, iterations: 5, elites: 6, init_std: 0.5, gamma: 0.9 }
     }
 }
 
@@ -178,8 +178,18 @@ mod tests {
     use super::*;
     use crate::deep::method::one_hot;
 
+    /// A small budget. With σ₀ = 0.5 around a zero mean, the first rounds rarely reach the box's
+    /// edges, and at this budget the best of 128 uniform sequences can beat CEM (measured on the
+    /// first state below: 5.7118 against 5.7089); σ₀ = 1 clips a third of each draw to the edge.
     fn small() -> MpcSettings {
-        MpcSettings { horizon: 10, population: 32, iterations: 4, elites: 4, ..MpcSettings::default() }
+        MpcSettings {
+            horizon: 10,
+            population: 32,
+            iterations: 4,
+            elites: 4,
+            init_std: 1.0,
+            ..MpcSettings::default()
+        }
     }
 
     /// On a fixed state, CEM's plan beats the best of as many uniformly random sequences as it

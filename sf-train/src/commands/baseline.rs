@@ -80,6 +80,9 @@ pub struct BaselineCli {
     /// mpc: sequences kept by each refit.
     #[arg(long, default_value_t = 6, value_parser = super::positive)]
     elites: usize,
+    /// mpc: σ of the sampling Gaussian at the start of each decision.
+    #[arg(long, default_value_t = 0.5)]
+    init_std: f64,
     /// td3: environment steps [default: the config's steps_per_task].
     #[arg(long, value_parser = super::positive)]
     steps: Option<usize>,
@@ -158,8 +161,8 @@ pub fn baseline(a: &BaselineCli) -> anyhow::Result<ExitCode> {
         population: a.population,
         iterations: a.iterations,
         elites: a.elites,
+        init_std: a.init_std,
         gamma: cfg.gamma,
-        ..MpcSettings::default()
     };
     let td3_settings = Td3Settings {
         steps: a.steps.unwrap_or(cfg.steps_per_task),
@@ -174,7 +177,7 @@ pub fn baseline(a: &BaselineCli) -> anyhow::Result<ExitCode> {
             serde_json::to_value(greedy)?
         }
         BaselineMethod::Mpc => {
-            mpc.validate().map_err(|e| anyhow::anyhow!("--elites/--horizon: {e}"))?;
+            mpc.validate().map_err(|e| anyhow::anyhow!("mpc: {e}"))?;
             serde_json::to_value(mpc)?
         }
         BaselineMethod::Td3 => {
