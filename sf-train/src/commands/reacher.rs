@@ -165,6 +165,9 @@ pub enum ReacherCmd {
         #[arg(long)]
         quiet: bool,
     },
+    /// A continuous-action baseline (one-step greedy or CEM-MPC on the true simulator, or TD3
+    /// trained on the task) on each target, scored on `reacher eval`'s episode starts.
+    Baseline(super::baseline::BaselineCli),
     /// Quantize an SF-DQN checkpoint to an int8 sf-infer blob (post-training quantization).
     Export(super::export::ExportCli),
     /// Q_w(s, ·) over the action box of a continuous blob at a few states of one episode, with
@@ -219,6 +222,7 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
         }
         ReacherCmd::Export(a) => return super::export::export(&a),
         ReacherCmd::QBox(a) => return super::qbox::q_box(&a),
+        ReacherCmd::Baseline(a) => return super::baseline::baseline(&a),
         ReacherCmd::Results { runs, seeds, episodes, out, epsilon, baselines } => {
             return super::deep::results(
                 &runs,
