@@ -52,6 +52,11 @@ fi
 python3 -c "import torch; print('torch', torch.__version__)"
 
 step "format"
+# A merge's conflict markers left in any tracked file.
+if git grep -nE '^(<<<<<<< |>>>>>>> )' -- . ':!*.proptest-regressions'; then
+    echo "conflict markers in tracked files (above)" >&2
+    exit 1
+fi
 cargo fmt --all --check
 (cd firmware-example && cargo fmt --check)
 (cd bench/cmsis-peer && cargo fmt --check)
