@@ -22,7 +22,7 @@ fn section<'a>(all: &'a [Section], prefix: &str) -> &'a Section {
 
 /// The sections whose first command a test below runs; every section with an `sh` block must
 /// be one of them.
-const RUN: [&str; 7] = [
+const RUN: [&str; 8] = [
     "Quick start",
     "Tabular successor features",
     "The reacher",
@@ -30,6 +30,7 @@ const RUN: [&str; 7] = [
     "Sweeps",
     "Export: post-training quantization",
     "Firmware and hardware in the loop",
+    "Continuous actions",
 ];
 
 #[test]
@@ -177,6 +178,14 @@ fn the_tabular_sections_first_command_runs_as_written() {
     for col in ["q_star", "q_best_source", "q_gpi", "holds"] {
         assert!(stdout.contains(col), "{col} not in\n{stdout}");
     }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_continuous_sections_first_command_runs_as_written() {
+    let (out, dir) = run_first_command("Continuous actions");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("all checks pass: true"), "{stdout}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
