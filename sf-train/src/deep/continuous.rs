@@ -147,13 +147,6 @@ impl Method for Continuous {
         &self.spec
     }
 
-    fn features(&self, phi: &[f64; FEATURES]) -> Vec<f64> {
-        match &self.spec.dqn_task {
-            None => phi.to_vec(),
-            Some(w) => vec![phi.iter().zip(w).map(|(a, b)| a * b).sum()],
-        }
-    }
-
     fn random_action(&self, rng: &mut ChaCha8Rng) -> Action {
         Action::Box(uniform_box(rng))
     }

@@ -118,9 +118,13 @@ pub trait Method {
     /// Kind, shape and tasks, for checkpoints and for the loop's schedule.
     fn spec(&self) -> &Spec;
 
-    /// The reward features the method learns from, from the environment's 12 (DQN: `φᵀw`).
+    /// The reward features the method learns from, from the environment's 12: all of them for
+    /// SFs, the one reward `φᵀw` for a DQN objective (`Spec::dqn_task`).
     fn features(&self, phi: &[f64; FEATURES]) -> Vec<f64> {
-        phi.to_vec()
+        match &self.spec().dqn_task {
+            None => phi.to_vec(),
+            Some(w) => vec![phi.iter().zip(w).map(|(a, b)| a * b).sum()],
+        }
     }
 
     /// A uniformly random action (prefilling a replay buffer).

@@ -115,13 +115,6 @@ impl Method for SfDqn {
         &self.spec
     }
 
-    fn features(&self, phi: &[f64; FEATURES]) -> Vec<f64> {
-        match &self.spec.dqn_task {
-            None => phi.to_vec(),
-            Some(w) => vec![phi.iter().zip(w).map(|(a, b)| a * b).sum()],
-        }
-    }
-
     fn random_action(&self, rng: &mut ChaCha8Rng) -> Action {
         Action::Index(rng.random_range(0..ACTIONS))
     }
