@@ -65,8 +65,7 @@ pub fn q_box(a: &QBoxCli) -> anyhow::Result<ExitCode> {
     for t in 0..steps {
         let x = obs_fixed(&obs, frac)?;
         if t % every == 0 && panels.len() < usize::from(a.states) {
-            let title =
-                format!("step {t}, tip {:.1} cm from the target", 100.0 * distance(env.tip(), TARGETS[k]));
+            let title = format!("step {t}, tip {:.1} cm off target", 100.0 * distance(env.tip(), TARGETS[k]));
             panels.push(panel(&model, &folded, &x, usize::from(a.grid), title)?);
         }
         let d = model

@@ -87,7 +87,7 @@ pub fn draw(path: &Path, title: &str, panels: &[BoxPanel]) -> anyhow::Result<()>
     for (area, p) in body.split_evenly((1, panels.len())).iter().zip(panels) {
         let (lo, hi) = p.q.iter().fold((f64::MAX, f64::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)));
         let mut chart = ChartBuilder::on(area)
-            .caption(format!("{}: Q from {lo:.3} to {hi:.3}", p.title), ("sans-serif", 14))
+            .caption(format!("{}: Q {lo:.3} to {hi:.3}", p.title), ("sans-serif", 14))
             .margin(8)
             .x_label_area_size(30)
             .y_label_area_size(36)
