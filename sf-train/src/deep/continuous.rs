@@ -32,12 +32,10 @@ use super::config::{ActionSpace, TrainConfig};
 use super::eval::mean_return_of;
 use super::learner::{obs_tensor, Learner};
 use super::method::{Action, Method, Objective, Spec, Update};
-use super::net::NetShape;
 use super::policy::{box_coefficients, gpi_box};
 use super::replay::Batch;
 use super::sfdqn::Settling;
 use crate::lq::greedy::box_max_quadratic_2d;
-use crate::reacher::config::{FEATURES, OBS_DIM};
 use crate::reacher::env::Observation;
 
 /// Basis functions of the action box: the head's "actions".
@@ -77,24 +75,10 @@ pub struct Continuous {
 impl Continuous {
     /// SF-DQN for `Objective::Sf`, DQN for `Objective::Dqn`, both over the torque box.
     pub fn new(cfg: &TrainConfig, objective: Objective) -> anyhow::Result<Continuous> {
-        let (kind, tasks, dqn_task, features) = match objective {
-            Objective::Sf(ws) => ("sfdqn", ws, None, FEATURES),
-            Objective::Dqn(w) => ("dqn", vec![vec![1.0]], Some(w), 1),
-        };
-        let shape = NetShape {
-            inputs: OBS_DIM,
-            hidden: cfg.hidden.clone(),
-            policies: tasks.len(),
-            actions: BASIS,
-            features,
-            layout: cfg.layout,
-            head: cfg.head,
-            task_inputs: 0,
-            action_space: ActionSpace::Continuous,
-        };
-        let learner = Learner::new(cfg, shape.clone(), &tasks)?;
+        let spec = Spec::per_task(cfg, objective, BASIS, ActionSpace::Continuous);
+        let learner = Learner::new(cfg, spec.shape.clone(), &spec.tasks)?;
         anyhow::ensure!(!learner.is_fast(), "the fast update has no continuous version");
-        Ok(Continuous { spec: Spec { kind, shape, tasks, dqn_task }, cfg: cfg.clone(), learner })
+        Ok(Continuous { spec, cfg: cfg.clone(), learner })
     }
 
     /// The bootstrap actions `a'_j = argmax_{a ∈ box} ψ̂_j(s', a)ᵀ w_j` of the first `active`

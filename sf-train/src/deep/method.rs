@@ -41,7 +41,7 @@ use super::net::NetShape;
 use super::replay::Batch;
 use super::sfdqn::{Settling, SfDqn};
 use super::usfa::Usfa;
-use crate::reacher::config::{FEATURES, TARGETS, TRAIN_TARGETS};
+use crate::reacher::config::{FEATURES, OBS_DIM, TARGETS, TRAIN_TARGETS};
 use crate::reacher::env::Observation;
 
 /// What is being learned.
@@ -90,6 +90,35 @@ pub struct Spec {
     pub tasks: Vec<Vec<f64>>,
     /// For DQN: the 12-feature task whose reward `φᵀw` it learns.
     pub dqn_task: Option<Vec<f64>>,
+}
+
+impl Spec {
+    /// The spec of a method with one network head per training task (SF-DQN and its continuous
+    /// version): P = the tasks' count and d = 12 for `Objective::Sf`, one head of one feature
+    /// (the reward `φᵀw`) for `Objective::Dqn`; `actions` per head in `action_space`.
+    pub fn per_task(
+        cfg: &TrainConfig,
+        objective: Objective,
+        actions: usize,
+        action_space: ActionSpace,
+    ) -> Spec {
+        let (kind, tasks, dqn_task, features) = match objective {
+            Objective::Sf(ws) => ("sfdqn", ws, None, FEATURES),
+            Objective::Dqn(w) => ("dqn", vec![vec![1.0]], Some(w), 1),
+        };
+        let shape = NetShape {
+            inputs: OBS_DIM,
+            hidden: cfg.hidden.clone(),
+            policies: tasks.len(),
+            actions,
+            features,
+            layout: cfg.layout,
+            head: cfg.head,
+            task_inputs: 0,
+            action_space,
+        };
+        Spec { kind, shape, tasks, dqn_task }
+    }
 }
 
 /// What the loop lends a method for one gradient update.

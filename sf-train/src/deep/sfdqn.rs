@@ -17,15 +17,14 @@ use candle_core::{Device, Tensor};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::config::TrainConfig;
+use super::config::{ActionSpace, TrainConfig};
 use super::eval::mean_return;
 use super::fastmlp::Bootstrap;
 use super::learner::{bootstrap, greedy, obs_tensor, Learner};
 use super::method::{Action, Method, Objective, Spec, Update};
-use super::net::NetShape;
 use super::policy::gpi_argmax;
 use super::replay::{Batch, Replay};
-use crate::reacher::config::{ACTIONS, FEATURES, OBS_DIM};
+use crate::reacher::config::{ACTIONS, OBS_DIM};
 use crate::reacher::env::Observation;
 
 /// The bootstrap policies of settling.
@@ -63,23 +62,9 @@ pub struct SfDqn {
 impl SfDqn {
     /// SF-DQN for `Objective::Sf`, DQN for `Objective::Dqn`.
     pub fn new(cfg: &TrainConfig, objective: Objective) -> anyhow::Result<SfDqn> {
-        let (kind, tasks, dqn_task, features) = match objective {
-            Objective::Sf(ws) => ("sfdqn", ws, None, FEATURES),
-            Objective::Dqn(w) => ("dqn", vec![vec![1.0]], Some(w), 1),
-        };
-        let shape = NetShape {
-            inputs: OBS_DIM,
-            hidden: cfg.hidden.clone(),
-            policies: tasks.len(),
-            actions: ACTIONS,
-            features,
-            layout: cfg.layout,
-            head: cfg.head,
-            task_inputs: 0,
-            action_space: Default::default(),
-        };
-        let learner = Learner::new(cfg, shape.clone(), &tasks)?;
-        Ok(SfDqn { spec: Spec { kind, shape, tasks, dqn_task }, cfg: cfg.clone(), learner, frozen: None })
+        let spec = Spec::per_task(cfg, objective, ACTIONS, ActionSpace::Discrete);
+        let learner = Learner::new(cfg, spec.shape.clone(), &spec.tasks)?;
+        Ok(SfDqn { spec, cfg: cfg.clone(), learner, frozen: None })
     }
 
     /// Training's bootstrap `ψ⁻_j(s', a'_j)`, `a'_j` greedy for `w_j` by the target network, or

@@ -10,6 +10,7 @@ use crate::deep::method::{one_hot, Objective};
 use crate::deep::net::seeded_init;
 use crate::deep::policy::SfPolicy;
 use crate::deep::trainer::random_replay;
+use crate::reacher::config::{FEATURES, OBS_DIM};
 
 fn tiny() -> TrainConfig {
     TrainConfig {

@@ -8,6 +8,7 @@ use crate::deep::config::{Backend, Layout};
 use crate::deep::fastmlp::FastSf;
 use crate::deep::method::one_hot;
 use crate::deep::trainer::random_replay;
+use crate::reacher::config::FEATURES;
 
 /// A method with a prefilled replay buffer, updated as the trainer updates it.
 pub(crate) struct Bench<M> {
