@@ -3,12 +3,13 @@
 //!
 //! Written against `embedded_io` only, so a real HAL UART replaces the QEMU one without
 //! touching this file. All working memory is here, sized at build time for the largest model the
-//! board accepts (`build.rs` writes the constants, [`BUFFERS`]), and lives on the stack of
-//! [`serve`], which never returns.
+//! board accepts (`build.rs` writes the constants, [`BUFFERS`]), and lives on the stack:
+//! [`serve`], which never returns, holds the link's state, and each [`session`] the decision
+//! buffers.
 
 use embedded_io::{Read, Write};
 use sf_infer::partition::{Buffers, SlotHeader, SlotId};
-use sf_infer::update::{Done, MappedFlash, Slots, Updater};
+use sf_infer::update::{MappedFlash, Slots, Updater};
 use sf_infer::wire::{
     decode, encode, DeviceMsg, FrameReader, HostMsg, Push, MAX_FRAME, PROTOCOL_VERSION, SEQ_UNKNOWN,
 };
@@ -16,6 +17,11 @@ use sf_infer::{Error, FoldedTask, Input, Model, Scratch};
 
 #[cfg(feature = "f32-baseline")]
 use crate::baseline;
+
+mod updates;
+#[cfg(sf_signed)]
+use updates::{begin, commit};
+use updates::{update, Pause, Resume};
 
 // FOLD_V, FOLD_R, SCRATCH_W: the buffers of this build (build.rs).
 include!(concat!(env!("OUT_DIR"), "/model_dims.rs"));
@@ -82,68 +88,149 @@ fn send<U: Write>(uart: &mut U, msg: &DeviceMsg) {
 /// Without a model, the reason is reported at boot as `Error { seq: 0, code }`; then `Ping`
 /// is answered with `Pong` and every other request with `NoModel`: the device never runs a
 /// corrupt model.
+///
+/// Frames are served by [`session`], which holds the decision buffers. In a build with feature
+/// `signed`, a `BeginUpdate` or a `Commit` ends the session, because each checks a signature
+/// (the serving slot's, for its version, and the new slot's; about 6 KiB of stack on the M0):
+/// the check then takes the place of the folded task (about 5 KiB) instead of adding to it, and
+/// the next session folds the task again (the same bytes: folding is a function of the model
+/// and the task). Without `signed` the session never ends, and updates are handled in it.
 pub fn serve<U: Read + Write, P: Platform>(found: Found, uart: &mut U, platform: &mut P) -> ! {
-    let mut reader = FrameReader::<MAX_FRAME>::new();
-    let mut counters = Counters::default();
-    let model = match found {
+    let mut link = Link {
+        counters: Counters::default(),
+        serving: Serving { model: None, task_set: false },
+        updater: Updater::new(),
+        folded_mode: true,
+        resume: Resume::new(),
+    };
+    hello(found, uart, &mut link.serving.model);
+    // Without `signed`, `Pause` has no values: the session never returns.
+    #[cfg(not(sf_signed))]
+    match session(&mut link, uart, platform) {}
+    #[cfg(sf_signed)]
+    loop {
+        match session(&mut link, uart, platform) {
+            Pause::Begin { len, crc, seq } => {
+                link.resume.answer = Some(begin(&mut link, len, crc, seq, platform))
+            }
+            Pause::Commit => commit(&mut link, platform),
+        }
+    }
+}
+
+/// Announces `found` on `uart`: `Ready`, or the reason there is no model.
+fn hello<U: Write>(found: Found, uart: &mut U, model: &mut Option<Model<'static>>) {
+    match found {
         Ok((m, blob, slot_seq)) => {
             send(uart, &ready(&m, blob, slot_seq));
-            Some(m)
+            *model = Some(m);
         }
-        Err(e) => {
-            send(uart, &DeviceMsg::Error { seq: SEQ_UNKNOWN, code: e.code() });
-            None
-        }
-    };
-    let mut serving = Serving { model, task_set: false };
-    let mut updater = Updater::new();
+        Err(e) => send(uart, &DeviceMsg::Error { seq: SEQ_UNKNOWN, code: e.code() }),
+    }
+}
+
+/// What outlives a session: the link's state and the model that serves.
+struct Link {
+    counters: Counters,
+    serving: Serving,
+    updater: Updater,
+    folded_mode: bool,
+    /// Between two sessions (kept here, not passed by value, so that no copy of it stays in
+    /// [`serve`]'s frame under every decision).
+    resume: Resume,
+}
+
+/// Serves frames; with feature `signed`, until a `BeginUpdate` or a `Commit` arrives, which it
+/// returns, leaving the task then set (if any) in `link.resume`, to be folded again after it.
+/// All decision memory (the folded task and the scratch) lives in this frame.
+///
+/// Not inlined with `signed`: its frame must be off the stack while [`serve`] handles those two.
+#[cfg_attr(sf_signed, inline(never))]
+#[cfg_attr(not(sf_signed), inline(always))]
+fn session<U: Read + Write, P: Platform>(link: &mut Link, uart: &mut U, platform: &mut P) -> Pause {
+    let mut reader = FrameReader::<MAX_FRAME>::new();
     let mut folded = FoldedTask::<FOLD_V, FOLD_R>::new();
     let mut scratch = Scratch::<SCRATCH_W>::new();
-    let mut folded_mode = true;
+    link.serving.task_set = false;
     let mut byte = [0u8; 1];
+    let mut resumed_task = link.resume.take_task();
     loop {
-        // Blocks until a byte arrives; a receive error (overrun) loses bytes, which the frame's
-        // CRC then catches.
-        if !matches!(uart.read(&mut byte), Ok(1)) {
-            continue;
-        }
-        let reply = match reader.push(byte[0]) {
-            Push::Pending => continue,
-            Push::Overflow => {
-                updater.idle_frame();
-                Err((SEQ_UNKNOWN, Error::FrameOverflow))
-            }
-            Push::Frame(frame) => match decode::<HostMsg>(frame) {
-                Err(e) => {
-                    // A corrupt chunk ends here (the frame's CRC): it is not written, and the
-                    // host sends it again at the same offset.
-                    updater.idle_frame();
-                    Err((SEQ_UNKNOWN, e))
+        // The task kept over an update is folded again first, as a `SetTask` whose answer is
+        // not sent: one call site of `handle` keeps it inlined here, where its frame overlaps
+        // the rest, and one slot for the request, whichever its source, keeps a second one (a
+        // chunk's size) off the frame under every decision.
+        let quiet = resumed_task.is_some();
+        let heard: Result<HostMsg, Error> = match resumed_task.take() {
+            Some(t) => heapless::Vec::from_slice(t.w())
+                .map(|w| HostMsg::SetTask { w })
+                .map_err(|_| Error::TaskLengthMismatch),
+            None => {
+                if let Some(a) = link.resume.take_answer() {
+                    answer(uart, &mut link.counters, a.reply(link.serving.task_set));
                 }
-                Ok(msg) if is_update(&msg) => update(&msg, &mut updater, &mut serving, &mut folded, platform),
-                Ok(msg) => {
-                    updater.idle_frame();
-                    match &serving.model {
-                        None if matches!(msg, HostMsg::Ping) => Ok(DeviceMsg::Pong),
-                        None => Err((seq_of(&msg), Error::NoModel)),
-                        Some(m) => {
-                            let task_set = &mut serving.task_set;
-                            let (s, mode, c) = (&mut scratch, &mut folded_mode, &mut counters);
-                            handle(m, msg, &mut folded, task_set, s, mode, c, platform)
-                        }
+                // Blocks until a byte arrives; a receive error (overrun) loses bytes, which the
+                // frame's CRC then catches.
+                if !matches!(uart.read(&mut byte), Ok(1)) {
+                    continue;
+                }
+                match reader.push(byte[0]) {
+                    Push::Pending => continue,
+                    Push::Overflow => Err(Error::FrameOverflow),
+                    Push::Frame(frame) => decode::<HostMsg>(frame),
+                }
+            }
+        };
+        let reply = match heard {
+            Err(e) => {
+                // A corrupt chunk ends here (the frame's CRC): it is not written, and the host
+                // sends it again at the same offset.
+                link.updater.idle_frame();
+                Err((SEQ_UNKNOWN, e))
+            }
+            #[cfg(sf_signed)]
+            Ok(HostMsg::BeginUpdate { len, crc, seq }) => {
+                link.resume.task = folded.task().copied().filter(|_| link.serving.task_set);
+                return Pause::Begin { len, crc, seq };
+            }
+            #[cfg(sf_signed)]
+            Ok(HostMsg::Commit) => {
+                link.resume.task = folded.task().copied().filter(|_| link.serving.task_set);
+                return Pause::Commit;
+            }
+            Ok(msg) if is_update(&msg) => {
+                update(&msg, &mut link.updater, &mut link.serving, &mut folded, platform)
+            }
+            Ok(msg) => {
+                if !quiet {
+                    link.updater.idle_frame();
+                }
+                match &link.serving.model {
+                    None if matches!(msg, HostMsg::Ping) => Ok(DeviceMsg::Pong),
+                    None => Err((seq_of(&msg), Error::NoModel)),
+                    Some(m) => {
+                        let task_set = &mut link.serving.task_set;
+                        let (s, mode, c) = (&mut scratch, &mut link.folded_mode, &mut link.counters);
+                        handle(m, msg, &mut folded, task_set, s, mode, c, platform)
                     }
                 }
-            },
+            }
         };
-        match reply {
-            Ok(msg) => {
-                counters.frames_ok = counters.frames_ok.wrapping_add(1);
-                send(uart, &msg);
-            }
-            Err((seq, e)) => {
-                counters.frames_bad = counters.frames_bad.wrapping_add(1);
-                send(uart, &DeviceMsg::Error { seq, code: e.code() });
-            }
+        if !quiet {
+            answer(uart, &mut link.counters, reply);
+        }
+    }
+}
+
+/// Sends `reply`, counting it.
+fn answer<U: Write>(uart: &mut U, counters: &mut Counters, reply: Reply) {
+    match reply {
+        Ok(msg) => {
+            counters.frames_ok = counters.frames_ok.wrapping_add(1);
+            send(uart, &msg);
+        }
+        Err((seq, e)) => {
+            counters.frames_bad = counters.frames_bad.wrapping_add(1);
+            send(uart, &DeviceMsg::Error { seq, code: e.code() });
         }
     }
 }
@@ -173,50 +260,6 @@ fn ready(m: &Model<'_>, blob: &[u8], slot_seq: u32) -> DeviceMsg {
 
 fn is_update(msg: &HostMsg) -> bool {
     matches!(msg, HostMsg::BeginUpdate { .. } | HostMsg::Chunk { .. } | HostMsg::Commit | HostMsg::Abort)
-}
-
-/// One update message. After a `Commit` the slot just written is validated again and served
-/// (it has the highest seq, so it is boot's choice), and the task is folded again for it if its dims and `w` format are
-/// the old model's; otherwise the task is dropped (`task_kept: false`, `Observe` answers
-/// `NoTask` until the next `SetTask`).
-///
-/// Not inlined: its frame (a model, headers, the update's flash calls) is then on the stack only
-/// while an update message is handled, not under every decision in `serve`.
-#[inline(never)]
-fn update<P: Platform>(
-    msg: &HostMsg,
-    updater: &mut Updater,
-    serving: &mut Serving,
-    folded: &mut FoldedTask<FOLD_V, FOLD_R>,
-    platform: &mut P,
-) -> Reply {
-    let Some(slots) = platform.slots() else { return Err((SEQ_UNKNOWN, Error::UpdateUnsupported)) };
-    let done = match updater.step(slots, &BUFFERS, msg) {
-        Some(Ok(done)) => done,
-        Some(Err(e)) => return Err((SEQ_UNKNOWN, e)),
-        None => return Err((SEQ_UNKNOWN, Error::FrameMalformed)),
-    };
-    match done {
-        Done::Ack(offset) => Ok(DeviceMsg::Ack { offset }),
-        Done::Aborted => Ok(DeviceMsg::Pong),
-        Done::Committed { slot, header } => {
-            // The committed slot has the highest seq, so it is boot's choice now; it alone is
-            // validated here, which keeps the stack below boot's two-slot selection.
-            let (model, blob, slot_seq) = match platform.model_in(slot, header) {
-                Ok(found) => found,
-                _ => return Err((SEQ_UNKNOWN, Error::FlashError)),
-            };
-            let old = serving.model.replace(model);
-            let same_w = old
-                .is_some_and(|o| o.features() == model.features() && o.w_frac_bits() == model.w_frac_bits());
-            let task = folded.task().copied().filter(|_| serving.task_set && same_w);
-            serving.task_set = match task {
-                Some(t) => model.fold_task(&t, folded).is_ok(),
-                None => false,
-            };
-            Ok(DeviceMsg::Committed { slot_seq, blob_crc: own_crc(blob), task_kept: serving.task_set })
-        }
-    }
 }
 
 fn seq_of(msg: &HostMsg) -> u32 {

@@ -150,7 +150,26 @@ pub fn message(version: u32, blob: &[u8]) -> [u8; MESSAGE_LEN] {
 #[cfg(feature = "signature")]
 #[cfg_attr(docsrs, doc(cfg(feature = "signature")))]
 pub fn verify(key: &PublicKey, msg: &[u8], signature: &Signature) -> Result<()> {
+    let mut state = begin_verify(key, signature)?;
+    state.absorb(msg);
+    end_verify(&state)
+}
+
+// Verification in two frames, neither inlined: decoding the key and `R` (about 2.5 KiB of stack
+// on the M0) and the double scalar multiplication (about 3 KiB) then take the same stack
+// in turn, where one frame holding both would need their sum under the serving firmware's.
+
+/// Decodes the key and `R`, and checks that `S` is canonical.
+#[cfg(feature = "signature")]
+#[inline(never)]
+fn begin_verify(key: &PublicKey, signature: &Signature) -> Result<ed25519_compact::VerifyingState> {
     let key = ed25519_compact::PublicKey::new(*key);
-    let signature = ed25519_compact::Signature::new(*signature);
-    key.verify(msg, &signature).map_err(|_| Error::SignatureInvalid)
+    key.verify_incremental(&ed25519_compact::Signature::new(*signature)).map_err(|_| Error::SignatureInvalid)
+}
+
+/// The verification equation, on the message absorbed.
+#[cfg(feature = "signature")]
+#[inline(never)]
+fn end_verify(state: &ed25519_compact::VerifyingState) -> Result<()> {
+    state.verify().map_err(|_| Error::SignatureInvalid)
 }

@@ -105,16 +105,23 @@ fn an_update_interrupted_halfway_or_by_a_corrupt_chunk_leaves_the_old_model() {
 
 /// Decisions of the device for the golden vectors of task 0, against host `sf-infer`.
 fn check_golden(link: &mut Link, blob: &[u8]) {
+    check_decisions(link, blob, true)
+}
+
+/// As [`check_golden`]; with `set_task` false the device must still hold task 0 from before.
+fn check_decisions(link: &mut Link, blob: &[u8], set_task: bool) {
     let golden: Golden =
         serde_json::from_str(&std::fs::read_to_string(repo("models/reacher.golden.json")).unwrap()).unwrap();
     assert_eq!(golden.blob_crc, blob_crc(blob));
     let model = Model::from_bytes(blob).unwrap();
     let w = &golden.tasks[0];
-    link.send(&HostMsg::SetTask { w: heapless::Vec::from_slice(w).unwrap() }).unwrap();
-    assert!(matches!(
-        link.recv(Duration::from_secs(20)).unwrap(),
-        Some(Incoming::Msg(DeviceMsg::TaskSet { .. }))
-    ));
+    if set_task {
+        link.send(&HostMsg::SetTask { w: heapless::Vec::from_slice(w).unwrap() }).unwrap();
+        assert!(matches!(
+            link.recv(Duration::from_secs(20)).unwrap(),
+            Some(Incoming::Msg(DeviceMsg::TaskSet { .. }))
+        ));
+    }
     let task = model.task(w).unwrap();
     let mut folded = Box::new(sf_train::quant::report::HostFolded::new());
     model.fold_task(&task, &mut *folded).unwrap();
@@ -260,7 +267,9 @@ fn signed_builds_take_the_owners_update_and_refuse_the_rest_by_name() {
                 "{}: the {name} update",
                 board.name()
             );
-            check_golden(&mut link, &blob);
+            // The task set before the refused update still serves: the firmware folds it again
+            // after the signature checks that took its buffers' place.
+            check_decisions(&mut link, &blob, false);
         }
         // RAM: the firmware's static data and the deepest stack so far, which includes the six
         // verifications above.
@@ -272,15 +281,10 @@ fn signed_builds_take_the_owners_update_and_refuse_the_rest_by_name() {
         let ram = sizes.static_ram + u64::from(stack_peak_bytes);
         println!("{}: signed build, flash {} B", board.name(), sizes.flash);
         println!("{}: signed build, RAM {ram} B (stack peak {stack_peak_bytes} B)", board.name());
-        // The verifier's stack comes on top of the serving model's buffers, which stay live (the
-        // old model serves through a refused update): over the 8 KiB goal on the M0
-        // (docs/PARTITION.md, "Signed slots"), within the 16 KiB the nRF51 has.
+        // The M0's RAM goal holds through the verifications: the serving firmware drops its
+        // decision buffers while a signature is checked (firmware-example/src/app.rs, `serve`).
         if board == Board::Microbit {
-            assert!(
-                ram < 16 * 1024,
-                "{}: RAM {ram} B while verifying, over the nRF51's 16 KiB",
-                board.name()
-            );
+            assert!(ram <= 8 * 1024, "{}: RAM {ram} B while verifying, over 8 KiB", board.name());
         }
         // Boot verifies the slot it serves: the owner's slot serves, a flipped bit does not.
         let mut bad = good.clone();
