@@ -100,14 +100,31 @@ fn main() {
         println!("cargo:warning=feature `update` has no effect on {board} (no programmable slots) or with an embedded blob");
     }
     println!("cargo:rustc-check-cfg=cfg(sf_update)");
-    // Feature `signed`: a build that takes updates over the link takes signed ones only. The
-    // others (no programmable slots) are written by a flasher, which can replace the firmware
-    // as well, and check no signature.
+    // Feature `signed` (a default): a build that takes updates over the link takes signed ones
+    // only. Such a build must say so, or say `unsigned` (the QEMU demos and tests): a device
+    // that takes any model over its link is never built by omission. The others (no
+    // programmable slots) are written by a flasher, which can replace the firmware as well, and
+    // check no signature.
     let takes_updates = !embedded && (board == "mps2-an386" || (board == "microbit" && update));
-    let signed = takes_updates && env::var_os("CARGO_FEATURE_SIGNED").is_some();
-    if env::var_os("CARGO_FEATURE_SIGNED").is_some() && !signed {
+    let want_signed = env::var_os("CARGO_FEATURE_SIGNED").is_some();
+    let want_unsigned = env::var_os("CARGO_FEATURE_UNSIGNED").is_some();
+    if takes_updates {
+        match (want_signed, want_unsigned) {
+            (true, true) => fail(
+                "features `signed` and `unsigned` are both on: choose one (`signed` is a default \
+                 feature; --no-default-features drops it)",
+            ),
+            (false, false) => fail(&format!(
+                "this {board} build takes models over its link: choose feature `signed` (only models \
+                 signed by a key of SF_SIGNING_KEYS serve; the default build has it) or `unsigned` \
+                 (any valid blob serves: the QEMU demos and tests)"
+            )),
+            _ => {}
+        }
+    } else if want_signed {
         println!("cargo:warning=feature `signed` has no effect on {board} without updates over the link");
     }
+    let signed = takes_updates && want_signed;
     keyring(&out, signed);
     if baseline {
         if target != "thumbv7em-none-eabihf" {
@@ -152,6 +169,12 @@ fn keyring(out: &Path, signed: bool) {
         }
         if keys.is_empty() || keys.len() > MAX_KEYS {
             fail(&format!("SF_SIGNING_KEYS={list}: give 1 to {MAX_KEYS} public key files, comma-separated"));
+        }
+        if list.contains("TEST-ONLY") {
+            println!(
+                "cargo:warning=signed with the TEST-ONLY key ({list}), whose secret is public: set \
+                 SF_SIGNING_KEYS to your own key's .pub for a real device (keys/README.md)"
+            );
         }
         println!("cargo:rustc-cfg=sf_signed");
     }

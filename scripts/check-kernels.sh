@@ -32,7 +32,8 @@ check() {
     local board=$1 target=$2
     shift 2
     failed=0
-    cargo build --release --quiet --target "$target" --no-default-features --features "board-$board"
+    # `unsigned`, as the HIL tests build it (a build that takes updates must choose).
+    cargo build --release --quiet --target "$target" --no-default-features --features "board-$board,unsigned"
     local elf=target/$target/release/firmware-example dis
     dis=$(mktemp)
     arm-none-eabi-objdump -d --no-show-raw-insn -C "$elf" >"$dis"

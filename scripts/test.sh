@@ -94,15 +94,16 @@ step "firmware-example: clippy for each board, and each feature alone on its boa
 (
     cd firmware-example
     cargo clippy --release --quiet -- -D warnings
+    cargo clippy --release --quiet --no-default-features --features board-mps2-an386,unsigned -- -D warnings
     cargo clippy --release --quiet --target thumbv7m-none-eabi --no-default-features --features board-lm3s6965evb -- -D warnings
     cargo clippy --release --quiet --target thumbv6m-none-eabi --no-default-features --features board-microbit -- -D warnings
     for f in f32-baseline update universal continuous signed flash-selftest; do
         cargo clippy --release --quiet --features "$f" -- -D warnings
     done
-    for f in update universal continuous flash-selftest update,signed; do
+    for f in update,unsigned universal continuous flash-selftest update,signed; do
         cargo clippy --release --quiet --target thumbv6m-none-eabi --no-default-features --features "board-microbit,$f" -- -D warnings
     done
-    echo "firmware-example clippy-clean: 3 boards; f32-baseline, update, universal, continuous, signed, flash-selftest alone (M4F) and update, universal, continuous, flash-selftest, update+signed (M0)"
+    echo "firmware-example clippy-clean: 3 boards; the M4F signed (default) and unsigned; f32-baseline, update, universal, continuous, signed, flash-selftest alone (M4F) and update+unsigned, universal, continuous, flash-selftest, update+signed (M0)"
 )
 
 step "kernels: the shipped firmware runs the assembly kernels (disassembly check)"

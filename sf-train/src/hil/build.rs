@@ -8,8 +8,9 @@ use super::board::{repo_root, Board};
 
 /// Builds `firmware-example` for `board` into `target_dir` (default: the firmware's own
 /// `target/`); returns the ELF path. Without `embed` the firmware holds no model and reads one
-/// from the model partition at boot (the default build); with it, that blob is embedded
-/// (`SF_BLOB`).
+/// from the model partition at boot; with it, that blob is embedded (`SF_BLOB`). Unless
+/// `features` has `signed`, the build is `unsigned`: it serves any valid blob, as the QEMU demos
+/// and tests need.
 ///
 /// The firmware's own `.cargo/config.toml` applies because cargo runs inside its directory.
 pub fn build_firmware(
@@ -24,6 +25,11 @@ pub fn build_firmware(
         .transpose()?;
     let mut feats = vec![format!("board-{}", board.name())];
     feats.extend(features.iter().map(|f| f.to_string()));
+    // A build that takes updates must say whether it checks signatures (firmware-example's
+    // build.rs): the harness serves the blobs it is given, unsigned, unless asked for `signed`.
+    if !features.contains(&"signed") {
+        feats.push("unsigned".into());
+    }
     let target = match target_dir {
         Some(t) => t.to_path_buf(),
         None => dir.join("target"),
