@@ -240,3 +240,98 @@ fn fourroom_demo_writes_plot_and_sfql_beats_q_learning() {
     };
     assert!(sum("sfql") > sum("q_learning"), "SFQL {} vs Q-learning {}", sum("sfql"), sum("q_learning"));
 }
+
+#[test]
+fn revaluation_json_has_every_agent_with_intervals_and_the_seed_count() {
+    let out = run(&["tabular", "revaluation", "--json", "--seeds", "20"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["seeds"], 20);
+    let names: Vec<&str> =
+        v["agents"].as_array().unwrap().iter().map(|a| a["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["td", "ktd", "model"]);
+    for a in v["agents"].as_array().unwrap() {
+        for kind in ["reward", "transition"] {
+            let (m, lo, hi) = (
+                a[kind]["mean"].as_f64().unwrap(),
+                a[kind]["lo"].as_f64().unwrap(),
+                a[kind]["hi"].as_f64().unwrap(),
+            );
+            assert!(lo <= m && m <= hi, "{a}");
+        }
+    }
+    // The goals: KTD-SF's transition interval excludes 0, TD-SF's contains it, both revalue rewards.
+    let agent = |n: &str| v["agents"].as_array().unwrap().iter().find(|a| a["name"] == n).unwrap().clone();
+    assert!(agent("ktd")["transition"]["lo"].as_f64().unwrap() > 0.0);
+    let td = agent("td");
+    assert!(
+        td["transition"]["lo"].as_f64().unwrap() <= 0.0 && td["transition"]["hi"].as_f64().unwrap() >= 0.0
+    );
+    assert!(
+        td["reward"]["mean"].as_f64().unwrap() > 0.0
+            && agent("ktd")["reward"]["mean"].as_f64().unwrap() > 0.0
+    );
+}
+
+#[test]
+fn ktd_learn_reports_its_posterior_and_a_posterior_eps_per_task() {
+    let seed = seed_path();
+    let out = run(&[
+        "tabular",
+        "learn",
+        "--mdp",
+        seed.to_str().unwrap(),
+        "--algo",
+        "ktd",
+        "--steps",
+        "2000",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let k = &v["ktd"];
+    assert_eq!(k["policies"].as_array().unwrap().len(), 2);
+    // The seed MDP has 4 states × 2 actions: an 8 × 8 covariance and 8 × 6 means.
+    assert_eq!(k["policies"][0]["cov"].as_array().unwrap().len(), 64);
+    assert_eq!(k["policies"][0]["mean"].as_array().unwrap().len(), 48);
+    assert!((k["z"].as_f64().unwrap() - 1.959_963_984_540_054).abs() < 1e-9);
+    for t in k["test_tasks"].as_array().unwrap() {
+        assert!(t["eps"].as_f64().unwrap() > 0.0);
+        for c in t["coverage"].as_array().unwrap() {
+            let c = c.as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&c));
+        }
+    }
+    // Other learners have no posterior.
+    let td = run(&[
+        "tabular",
+        "learn",
+        "--mdp",
+        seed.to_str().unwrap(),
+        "--algo",
+        "td",
+        "--steps",
+        "200",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&td.stdout).unwrap();
+    assert!(v.get("ktd").is_none());
+}
+
+#[test]
+fn bad_ktd_parameters_are_refused_naming_the_flag_and_value() {
+    let seed = seed_path();
+    for (flag, value, says) in [
+        ("--obs-noise", "-1", "--obs-noise = -1: must be finite and > 0"),
+        ("--prior-var", "0", "--prior-var = 0: must be finite and > 0"),
+        ("--process-noise", "nan", "--process-noise = NaN: must be finite and ≥ 0"),
+        ("--delta", "1.5", "--delta 1.5: must be in (0, 1)"),
+    ] {
+        let out = run(&["tabular", "learn", "--mdp", seed.to_str().unwrap(), "--algo", "ktd", flag, value]);
+        assert!(!out.status.success(), "{flag} {value} accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(says), "{flag} {value}: {err}");
+    }
+    let out = run(&["tabular", "gpi", "--mdp", seed.to_str().unwrap(), "--eps", "-0.5"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--eps -0.5: must be finite and ≥ 0"));
+}

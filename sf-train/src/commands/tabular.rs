@@ -7,12 +7,13 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 use sf_train::plot::{line_chart, Series};
 use sf_train::tabular::fourroom::{compare_seeds, FourRoomConfig};
+use sf_train::tabular::ktd::KtdParams;
 use sf_train::tabular::mdp::Mdp;
-use sf_train::tabular::report::{learn_report_with_progress, Algo};
+use sf_train::tabular::report::{learn_report_with, Algo, LearnOptions, DEFAULT_DELTA};
 
 use super::exit_for;
 use super::progress::Progress;
-use sf_train::tabular::transfer::{gpi_exact, TransferReport};
+use sf_train::tabular::transfer::{gpi_with_eps, TransferReport};
 
 #[derive(Subcommand)]
 pub enum Tabular {
@@ -20,6 +21,10 @@ pub enum Tabular {
     Gpi {
         #[command(flatten)]
         mdp: MdpArg,
+        /// ε of the SFs in the transfer bound, e.g. a posterior ε from `learn --algo ktd --json`
+        /// (`ktd.test_tasks[i].eps`); the GPI policy itself uses the exact SFs.
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        eps: f64,
         /// Print one JSON object and nothing else on stdout.
         #[arg(long)]
         json: bool,
@@ -37,6 +42,24 @@ pub enum Tabular {
         /// Random seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        #[command(flatten)]
+        ktd: KtdArgs,
+        /// KTD: δ of the (1 − δ) posterior bounds on |ψ̂ᵀw − ψᵀw|.
+        #[arg(long, default_value_t = DEFAULT_DELTA, allow_negative_numbers = true)]
+        delta: f64,
+        /// Print one JSON object and nothing else on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The two-stage revaluation task (Momennejad et al. 2017): TD-SF, KTD-SF and a
+    /// model-based agent, reward and transition revaluation scores with 95 % t-intervals.
+    Revaluation {
+        /// Seeds per agent and revaluation.
+        #[arg(long, default_value_t = 20, value_parser = super::positive)]
+        seeds: usize,
+        /// Write the bar plot `revaluation.png` and `revaluation.json` into this directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
         /// Print one JSON object and nothing else on stdout.
         #[arg(long)]
         json: bool,
@@ -55,6 +78,20 @@ pub enum Tabular {
     /// Built-in demonstrations.
     #[command(subcommand)]
     Demo(Demo),
+}
+
+/// KTD-SF's prior and noise model (`--algo ktd` only).
+#[derive(Args)]
+pub struct KtdArgs {
+    /// KTD: prior variance c of each SF weight (P₀ = c·I; finite, > 0).
+    #[arg(long, default_value_t = KtdParams::default().prior_var, allow_negative_numbers = true)]
+    prior_var: f64,
+    /// KTD: observation-noise variance r per feature (finite, > 0).
+    #[arg(long, default_value_t = KtdParams::default().obs_noise, allow_negative_numbers = true)]
+    obs_noise: f64,
+    /// KTD: process-noise variance q added to each weight per step (finite, ≥ 0).
+    #[arg(long, default_value_t = KtdParams::default().process_noise, allow_negative_numbers = true)]
+    process_noise: f64,
 }
 
 #[derive(Args)]
@@ -105,8 +142,9 @@ pub enum Demo {
 
 pub fn run(cmd: Tabular) -> anyhow::Result<ExitCode> {
     match cmd {
-        Tabular::Gpi { mdp, json } => {
-            let out = gpi_exact(&mdp.load_with_test_tasks()?)?;
+        Tabular::Gpi { mdp, eps, json } => {
+            anyhow::ensure!(eps.is_finite() && eps >= 0.0, "--eps {eps}: must be finite and ≥ 0");
+            let out = gpi_with_eps(&mdp.load_with_test_tasks()?, eps)?;
             if json {
                 println!("{}", serde_json::to_string(&out)?);
             } else {
@@ -119,11 +157,19 @@ pub fn run(cmd: Tabular) -> anyhow::Result<ExitCode> {
             }
             Ok(exit_for(out.test_tasks.iter().all(|t| t.bound_holds)))
         }
-        Tabular::Learn { mdp, algo, steps, seed, json } => {
+        Tabular::Learn { mdp, algo, steps, seed, ktd, delta, json } => {
+            let ktd = KtdParams {
+                prior_var: ktd.prior_var,
+                obs_noise: ktd.obs_noise,
+                process_noise: ktd.process_noise,
+            };
+            ktd.validate()?;
+            anyhow::ensure!(delta > 0.0 && delta < 1.0, "--delta {delta}: must be in (0, 1)");
             let mdp = mdp.load_with_test_tasks()?;
             let name = algo.name();
             let mut progress: Option<Progress> = None;
-            let report = learn_report_with_progress(&mdp, algo, steps, seed, |done, total| {
+            let options = LearnOptions { ktd, delta };
+            let report = learn_report_with(&mdp, algo, steps, seed, options, |done, total| {
                 let p = progress.get_or_insert_with(|| Progress::new(total, 1, "stage", json));
                 p.update(done, || {
                     if done == 1 {
@@ -146,9 +192,34 @@ pub fn run(cmd: Tabular) -> anyhow::Result<ExitCode> {
                     println!("  policy {j}: max |ψ̂ − ψ| = {e:.4e}");
                 }
                 print_transfer_table(&report.test_tasks);
+                if let Some(k) = &report.ktd {
+                    println!(
+                        "KTD posterior (δ = {}): pointwise bound z·‖w‖·σ with z = {:.4}; ε for the bound at δ/(J·S·A)",
+                        k.delta, k.z
+                    );
+                    println!(
+                        "{:>5} {:>24} {:>24} {:>10} {:>10} {:>6}",
+                        "task", "max pointwise bound", "coverage", "ε", "bound", "holds"
+                    );
+                    for t in &k.test_tasks {
+                        let list = |v: &[f64], p: usize| {
+                            v.iter().map(|x| format!("{x:.p$}")).collect::<Vec<_>>().join(" ")
+                        };
+                        println!(
+                            "{:>5} {:>24} {:>24} {:>10.3e} {:>10.4} {:>6}",
+                            t.index,
+                            list(&t.eps_pointwise, 4),
+                            list(&t.coverage, 3),
+                            t.eps,
+                            t.bound,
+                            t.bound_holds
+                        );
+                    }
+                }
             }
             Ok(exit_for(report.test_tasks.iter().all(|t| t.bound_holds)))
         }
+        Tabular::Revaluation { seeds, out, json } => revaluation(seeds, out.as_deref(), json),
         Tabular::Export { mdp, out, json } => {
             sf_train::outfile::check(&out, "--out")?;
             let mdp = mdp.load()?;
@@ -244,6 +315,39 @@ fn fourroom(
         ),
     }
     println!("wrote {} and {}", png.display(), json_path.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn revaluation(seeds: usize, out: Option<&std::path::Path>, json: bool) -> anyhow::Result<ExitCode> {
+    use sf_train::tabular::revaluation::revaluation as run_all;
+    if let Some(dir) = out {
+        sf_train::outfile::check_dir(dir, "--out")?;
+    }
+    let report = run_all(seeds);
+    if let Some(dir) = out {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating --out {}", dir.display()))?;
+        sf_train::tabular::revaluation::plot(&report, &dir.join("revaluation.png"))?;
+        std::fs::write(dir.join("revaluation.json"), serde_json::to_string_pretty(&report)? + "\n")?;
+    }
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!("revaluation score, mean [95 % t-interval] over {seeds} seeds (1: full reversal, 0: none)");
+        println!("{:>6} {:>28} {:>28}", "agent", "reward", "transition");
+        for a in &report.agents {
+            let f = |i: &sf_train::tabular::revaluation::Interval| {
+                format!("{:.3} [{:.3}, {:.3}]", i.mean, i.lo, i.hi)
+            };
+            println!("{:>6} {:>28} {:>28}", a.name, f(&a.reward), f(&a.transition));
+        }
+        if let Some(dir) = out {
+            println!(
+                "wrote {} and {}",
+                dir.join("revaluation.png").display(),
+                dir.join("revaluation.json").display()
+            );
+        }
+    }
     Ok(ExitCode::SUCCESS)
 }
 

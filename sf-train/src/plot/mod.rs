@@ -201,9 +201,22 @@ pub fn grouped_bars(
     categories: &[String],
     series: &[Bars<'_>],
 ) -> anyhow::Result<()> {
+    grouped_bars_with_error_label(path, title, y_label, categories, series, "± sd")
+}
+
+/// [`grouped_bars`] whose error bars are described in the legend as `error_label` (e.g. a
+/// 95 % interval's half-width instead of a standard deviation).
+pub fn grouped_bars_with_error_label(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    categories: &[String],
+    series: &[Bars<'_>],
+    error_label: &str,
+) -> anyhow::Result<()> {
     let (width, height) = (1000, 540);
     let label = |s: &Bars<'_>| match &s.errors {
-        Some(_) => format!("{} (error bar: ± sd)", s.label),
+        Some(_) => format!("{} (error bar: {error_label})", s.label),
         None => s.label.to_string(),
     };
     let strip = legend_height(series.len(), longest(series.iter().map(label)), width);

@@ -34,6 +34,13 @@ impl SfTable {
         }
     }
 
+    /// A table holding the given ψ̂ (flattened `(s·A + a)·d + k`), with no visits yet: the
+    /// mean of another learner (KTD-SF), so GPI and the reports treat it like TD's.
+    pub fn from_psi(states: usize, actions: usize, features: usize, psi: Vec<f64>) -> SfTable {
+        assert_eq!(psi.len(), states * actions * features, "ψ̂ of the wrong size");
+        SfTable { psi, visits: vec![0; states * actions], actions, features }
+    }
+
     /// ψ̂(s, a).
     pub fn psi(&self, s: usize, a: usize) -> &[f64] {
         let i = (s * self.actions + a) * self.features;

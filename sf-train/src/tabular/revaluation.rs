@@ -338,3 +338,30 @@ pub fn revaluation(seeds: usize) -> RevaluationReport {
         .collect();
     RevaluationReport { agents, seeds }
 }
+
+/// The bar plot of the paper's figure: one group per revaluation, one bar per agent, the
+/// 95 % t-interval as the error bar.
+pub fn plot(report: &RevaluationReport, path: &std::path::Path) -> anyhow::Result<()> {
+    let label = |n: &str| match n {
+        "td" => "TD-SF",
+        "ktd" => "KTD-SF",
+        _ => "model-based",
+    };
+    let series: Vec<crate::plot::Bars<'_>> = report
+        .agents
+        .iter()
+        .map(|a| crate::plot::Bars {
+            label: label(a.name),
+            values: vec![a.reward.mean, a.transition.mean],
+            errors: Some(vec![(a.reward.hi - a.reward.lo) / 2.0, (a.transition.hi - a.transition.lo) / 2.0]),
+        })
+        .collect();
+    crate::plot::grouped_bars_with_error_label(
+        path,
+        &format!("Revaluation from the middle states only, {} seeds", report.seeds),
+        "revaluation score (1: full reversal)",
+        &["reward revaluation".to_string(), "transition revaluation".to_string()],
+        &series,
+        "95 % t-interval",
+    )
+}

@@ -136,6 +136,12 @@ pub struct GpiOutput {
 
 /// Exact GPI transfer from the training tasks to every test task (ε = 0).
 pub fn gpi_exact(mdp: &Mdp) -> Result<GpiOutput, NotConverged> {
+    gpi_with_eps(mdp, 0.0)
+}
+
+/// [`gpi_exact`] with `eps` in the bound: the exact SFs choose the actions, and the bound is
+/// the one GPI with SFs within `eps` of them (e.g. KTD's posterior ε) is guaranteed.
+pub fn gpi_with_eps(mdp: &Mdp, eps: f64) -> Result<GpiOutput, NotConverged> {
     let sources = train_sources(mdp)?;
     let test_tasks = mdp
         .test_tasks
@@ -143,7 +149,7 @@ pub fn gpi_exact(mdp: &Mdp) -> Result<GpiOutput, NotConverged> {
         .enumerate()
         .map(|(i, w)| {
             let q_hat = source_values(mdp, &sources, w)?;
-            transfer(mdp, &sources, &q_hat, &q_hat, i, w, 0.0)
+            transfer(mdp, &sources, &q_hat, &q_hat, i, w, eps)
         })
         .collect::<Result<_, _>>()?;
     Ok(GpiOutput { train_policies: sources.into_iter().map(|s| s.policy).collect(), test_tasks })
