@@ -204,3 +204,39 @@ fn the_t_interval_uses_published_quantiles() {
     // mean 2, sd 1, t_{0.975,2} = 4.302652730.
     assert!((i.mean - 2.0).abs() < 1e-12 && (i.hi - 2.0 - 4.302_652_730 / 3f64.sqrt()).abs() < 1e-6);
 }
+
+#[test]
+fn four_rooms_as_an_mdp_gives_the_sfs_of_a_rollout_in_the_environment() {
+    // The coverage in four rooms is measured against evaluate_sf on fourroom_mdp; check that
+    // MDP against the environment itself: ψ(start, a) of a fixed policy as the discounted
+    // feature sum of the (deterministic) rollout.
+    use sf_train::env::Env;
+    use sf_train::tabular::env::TabularEnv;
+    use sf_train::tabular::fourroom::{FourRoom, FEATURES};
+    use sf_train::tabular::fourroom_ktd::fourroom_mdp;
+    let mut env = FourRoom::new();
+    let mdp = fourroom_mdp(&env);
+    // A policy that wanders but reaches the goal: right, then down, by state parity.
+    let policy: Vec<usize> = (0..mdp.states).map(|s| [1, 2, 2, 1, 0, 3][s % 6]).collect();
+    let psi = evaluate_sf(&mdp, &policy).unwrap();
+    let start = env.reset(0);
+    for a in 0..4 {
+        env.reset(0);
+        let (mut sum, mut g, mut act) = ([0.0; FEATURES], 1.0, a);
+        let mut phi = [0.0; FEATURES];
+        for _ in 0..2000 {
+            let (s2, done) = env.step(act, &mut phi);
+            for k in 0..FEATURES {
+                sum[k] += g * phi[k];
+            }
+            g *= env.gamma();
+            if done {
+                break;
+            }
+            act = policy[s2];
+        }
+        let exact = &psi[(start * 4 + a) * FEATURES..][..FEATURES];
+        assert!(max_abs_diff(exact, &sum) < 1e-9, "action {a}: {exact:?} vs rollout {sum:?}");
+    }
+    assert_eq!(mdp.states, env.states() + 1);
+}

@@ -138,6 +138,25 @@ pub enum Demo {
         #[arg(long, default_value = "out")]
         out: PathBuf,
     },
+    /// SFQL with KTD-SF ((cell, action) inputs) against SFQL with TD-SF on four rooms, and the
+    /// coverage of KTD's 95 % posterior bounds against the exact SFs.
+    FourroomKtd {
+        /// Tasks in the sequence.
+        #[arg(long, default_value_t = 20, value_parser = super::positive)]
+        tasks: usize,
+        /// Steps per task for each method.
+        #[arg(long, default_value_t = 20_000, value_parser = super::positive)]
+        steps: usize,
+        /// First seed of the tasks and learners.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Number of seeds.
+        #[arg(long, default_value_t = 5, value_parser = super::positive)]
+        seeds: usize,
+        /// Output directory for `fourroom-ktd.json`.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
 }
 
 pub fn run(cmd: Tabular) -> anyhow::Result<ExitCode> {
@@ -248,6 +267,38 @@ pub fn run(cmd: Tabular) -> anyhow::Result<ExitCode> {
         }
         Tabular::Demo(Demo::Fourroom { tasks, steps, seed, seeds, out }) => {
             fourroom(tasks, steps, seed, seeds, &out)
+        }
+        Tabular::Demo(Demo::FourroomKtd { tasks, steps, seed, seeds, out }) => {
+            use sf_train::tabular::fourroom_ktd::{compare_ktd, FOURROOM_KTD};
+            sf_train::outfile::check_dir(&out, "--out")?;
+            let cfg = FourRoomConfig { tasks, steps_per_task: steps, seed, ..FourRoomConfig::default() };
+            let mut bar = Progress::new(seeds, 1, "seed", false);
+            let summary = compare_ktd(&cfg, seeds, FOURROOM_KTD, |k| {
+                bar.update(k, || format!("SFQL with TD-SF and with KTD-SF, {tasks} tasks × {steps} steps"));
+            })?;
+            bar.update(seeds, || "done".into());
+            bar.finish();
+            std::fs::create_dir_all(&out).with_context(|| format!("creating --out {}", out.display()))?;
+            let path = out.join("fourroom-ktd.json");
+            std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")?;
+            let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+            for r in &summary.runs {
+                println!(
+                    "seed {:>3}: mean reward per task SFQL/TD-SF {:>8.2}, SFQL/KTD-SF {:>8.2}; KTD 95 % coverage {:.3}",
+                    r.seed,
+                    mean(&r.sfql_td),
+                    mean(&r.sfql_ktd),
+                    mean(&r.coverage)
+                );
+            }
+            println!(
+                "over {seeds} seeds: TD-SF {:.2}, KTD-SF {:.2} mean reward per task; coverage {:.3}; wrote {}",
+                summary.mean_reward_td,
+                summary.mean_reward_ktd,
+                summary.coverage_mean,
+                path.display()
+            );
+            Ok(ExitCode::SUCCESS)
         }
     }
 }

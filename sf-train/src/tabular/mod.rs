@@ -6,6 +6,7 @@ pub mod env;
 pub mod eval;
 pub mod export;
 pub mod fourroom;
+pub mod fourroom_ktd;
 pub mod ktd;
 pub mod learn;
 pub mod mdp;
