@@ -240,3 +240,14 @@ fn four_rooms_as_an_mdp_gives_the_sfs_of_a_rollout_in_the_environment() {
     }
     assert_eq!(mdp.states, env.states() + 1);
 }
+
+#[test]
+fn ktd_refuses_an_mdp_whose_dense_covariance_would_not_fit_naming_the_size() {
+    use sf_train::tabular::report::{learn_report, Algo, KTD_MAX_PAIRS};
+    let (states, actions) = (KTD_MAX_PAIRS / 4 + 1, 4);
+    let rows = (0..states * actions).map(|i| vec![((i / actions + 1) % states, 1.0)]).collect();
+    let phi = vec![1.0; states * actions];
+    let mdp = Mdp::from_parts(0.9, states, actions, rows, 1, phi, vec![vec![1.0]], vec![vec![1.0]]).unwrap();
+    let e = learn_report(&mdp, Algo::Ktd, 10, 0).unwrap_err().to_string();
+    assert!(e.contains("--algo ktd: 4100 state-action pairs") && e.contains("at most 4096"), "{e}");
+}

@@ -105,6 +105,10 @@ pub struct PosteriorEps {
     pub bound_holds: bool,
 }
 
+/// The most state-action pairs `--algo ktd` takes: its dense covariance over one-hot pairs is
+/// (S·A)² numbers per policy, 134 MB here, and every step touches all of it.
+pub const KTD_MAX_PAIRS: usize = 4096;
+
 /// The default δ of `tabular learn --algo ktd`.
 pub const DEFAULT_DELTA: f64 = 0.05;
 
@@ -159,6 +163,13 @@ pub fn learn_report_with(
         options.delta > 0.0 && options.delta < 1.0,
         "--delta {}: must be in (0, 1)",
         options.delta
+    );
+    anyhow::ensure!(
+        algo != Algo::Ktd || mdp.pairs() <= KTD_MAX_PAIRS,
+        "--algo ktd: {} state-action pairs need a {0}×{0} covariance per policy ({} MB); the dense \
+         filter takes at most {KTD_MAX_PAIRS} pairs",
+        mdp.pairs(),
+        mdp.pairs() * mdp.pairs() * 8 / 1_000_000
     );
     let sources = train_sources(mdp)?;
     let exact: Vec<Vec<f64>> =
