@@ -251,3 +251,38 @@ fn ktd_refuses_an_mdp_whose_dense_covariance_would_not_fit_naming_the_size() {
     let e = learn_report(&mdp, Algo::Ktd, 10, 0).unwrap_err().to_string();
     assert!(e.contains("--algo ktd: 4100 state-action pairs") && e.contains("at most 4096"), "{e}");
 }
+
+/// Recursive LSTD on the transitions, with the KTD samples' one-hot x and h.
+fn rlstd_on(mdp: &Mdp, policy: &[usize], tr: &[(usize, usize, usize)], p: KtdParams) -> Vec<f64> {
+    use sf_train::tabular::rlstd::Rlstd;
+    let env = MdpEnv::new(mdp);
+    let mut r = Rlstd::new(mdp.pairs(), mdp.features, p).unwrap();
+    for &(s, a, s2) in tr {
+        let next = (!env.is_absorbing(s2)).then(|| (s2, policy[s2]));
+        r.update(
+            &[(s * mdp.actions + a, 1.0)],
+            &tabular_h(mdp.actions, mdp.gamma, s, a, next),
+            mdp.phi(s, a),
+        );
+    }
+    r.mean().to_vec()
+}
+
+#[test]
+fn recursive_lstd_equals_an_independent_ridge_lstd_solve_on_stochastic_mdps() {
+    // The instrumental form of the same recursion: M = (Σ x hᵀ + (r/c) I)⁻¹ Σ x φᵀ exactly,
+    // where KTD's residual form is not LSTD (the seed MDP included, seed = 99).
+    for seed in (0..6).chain([99]) {
+        let mdp = if seed == 99 { seed_mdp() } else { random_mdp(seed) };
+        let policy = train_sources(&mdp).unwrap().remove(0).policy;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let tr = sample_transitions(&mdp, 300, &mut rng);
+        let p = KtdParams { prior_var: 10.0, obs_noise: 0.5, process_noise: 0.0 };
+        let (h, x, phi) = design(&mdp, &policy, &tr);
+        let dim = mdp.pairs();
+        let a = x.transpose() * &h + DMatrix::<f64>::identity(dim, dim) * (p.obs_noise / p.prior_var);
+        let lstd = a.lu().solve(&(x.transpose() * &phi)).unwrap();
+        let diff = max_abs_diff(&rows(&lstd), &rlstd_on(&mdp, &policy, &tr, p));
+        assert!(diff < 1e-9, "seed {seed}: |RLSTD − LSTD| = {diff:e}");
+    }
+}

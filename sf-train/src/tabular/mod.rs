@@ -13,4 +13,5 @@ pub mod mdp;
 pub mod regress;
 pub mod report;
 pub mod revaluation;
+pub mod rlstd;
 pub mod transfer;
