@@ -60,6 +60,7 @@ fi
 cargo fmt --all --check
 (cd firmware-example && cargo fmt --check)
 (cd bench/cmsis-peer && cargo fmt --check)
+(cd python && cargo fmt --check)
 
 step "clippy (host workspace, all features)"
 cargo clippy --workspace --all-targets --all-features -- -D warnings
@@ -67,6 +68,23 @@ cargo clippy --workspace --all-targets --all-features -- -D warnings
 step "tests (host workspace, all features)"
 test_log=$(mktemp)
 cargo test --workspace --all-features 2>&1 | tee "$test_log"
+
+step "python: pip install ./python (maturin, abi3 wheel), clippy on the extension, pytest"
+# The Python package is a user's path into the toolkit, so it is installed the way a user does
+# (pip, which builds the extension with maturin), then tested from outside the source tree so
+# that the installed package, not python/sf_gpi, is what the tests import. The extension's Rust
+# build uses the workspace's target directory, so CI caches one directory and a rebuild after a
+# change recompiles the extension crate alone; its dependency tree is compiled once more than the
+# workspace's (numpy's ndarray adds features to num-complex and matrixmultiply, so candle,
+# nalgebra and rapier2d get other fingerprints).
+python3 -m pip install --quiet maturin gymnasium numpy pytest safetensors
+CARGO_TARGET_DIR="$PWD/target" python3 -m pip install --quiet --force-reinstall --no-deps ./python
+(cd python && CARGO_TARGET_DIR="$PWD/../target" cargo clippy --release --all-targets --quiet -- -D warnings)
+py_xml=$(mktemp)
+py_rc=0
+(cd "$(mktemp -d)" && SF_TRAIN="$OLDPWD/target/debug/sf-train" \
+    python3 -m pytest -q -p no:cacheprovider "$OLDPWD/python/tests" --junitxml="$py_xml") || py_rc=$?
+[ "$py_rc" -eq 0 ] || { echo "pytest failed (exit $py_rc)" >&2; exit "$py_rc"; }
 
 step "feature sets: each crate's default features, and each feature on its own"
 # The run above builds everything with --all-features; a user of the crate gets its defaults,
@@ -137,7 +155,17 @@ $SUDO env SF_TRAIN="$PWD/target/debug/sf-train" ./scripts/slurm-test.sh
 
 echo
 step_end
-# One closing line for the whole suite, summed over every cargo test binary, plus the checks
-# skipped above for want of something outside the repository.
-awk -v skipped="$skipped" '/^test result:/ { p += $4; f += $6; s += $8 }
-    END { printf "tests: %d passed, %d failed, %d skipped\n", p, f, s + skipped }' "$test_log"
+# One closing line for the whole suite, summed over every cargo test binary and the pytest run
+# (its JUnit XML totals), plus the checks skipped above for want of something outside the
+# repository.
+read -r py_tests py_failed py_skipped < <(python3 - "$py_xml" <<'PY'
+import sys, xml.etree.ElementTree as ET
+root = ET.parse(sys.argv[1]).getroot()
+suites = [root] if root.tag == "testsuite" else list(root.iter("testsuite"))
+total = lambda k: sum(int(s.get(k, 0)) for s in suites)
+print(total("tests"), total("failures") + total("errors"), total("skipped"))
+PY
+)
+awk -v skipped="$skipped" -v pyt="$py_tests" -v pyf="$py_failed" -v pys="$py_skipped" \
+    '/^test result:/ { p += $4; f += $6; s += $8 }
+    END { printf "tests: %d passed, %d failed, %d skipped\n", p + pyt - pyf - pys, f + pyf, s + skipped + pys }' "$test_log"
