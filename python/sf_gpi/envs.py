@@ -64,6 +64,8 @@ class _ReacherBase(gym.Env):
         self.w = one_hot if w is None else _task(w, FEATURES, "w")
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        """Starts an episode (from ``seed`` as ``sf-train reacher rollout --seed``); ``options``
+        may set ``"w"``. Info: ``"state"``, the raw ``[θ1, θ2, θ̇1, θ̇2]``."""
         super().reset(seed=seed)
         if options and "w" in options:
             self.w = _task(options["w"], FEATURES, 'options["w"]')
@@ -84,6 +86,8 @@ class ReacherEnv(_ReacherBase):
         self.action_space = spaces.Discrete(9)
 
     def step(self, action):
+        """One control step with action 0..8 (another is a ValueError); reward ``φ·w``, info
+        ``"phi"`` and ``"state"``; truncated after 100 steps."""
         return self._out(*self._sim.step(int(action)))
 
 
@@ -97,6 +101,7 @@ class ReacherContinuousEnv(_ReacherBase):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
     def step(self, action):
+        """One control step with torques ``action`` in ``[-1, 1]²`` (× the torque scale)."""
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (2,):
             raise ValueError(f"action must have 2 components, got shape {np.shape(action)}")
@@ -118,12 +123,14 @@ class TabularEnv(gym.Env):
         self.gamma = self._sim.gamma
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        """Starts an episode in a uniformly random non-absorbing state."""
         super().reset(seed=seed)
         if options and "w" in options:
             self.w = _task(options["w"], self._sim.features, 'options["w"]')
         return int(self._sim.reset(_seed_of(self, seed))), {}
 
     def step(self, action):
+        """Takes ``action``: reward ``φ(s, a)·w``, terminated on an absorbing state."""
         s, phi, absorbed = self._sim.step(int(action))
         return int(s), float(phi @ self.w), bool(absorbed), False, {"phi": phi}
 
@@ -151,6 +158,7 @@ class ReacherVectorEnv(VectorEnv):
         self.w = one_hot if w is None else _task(w, FEATURES, "w")
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        """Resets every reacher, ``i`` from ``seed + i``."""
         super().reset(seed=seed)
         if options and "w" in options:
             self.w = _task(options["w"], FEATURES, 'options["w"]')
@@ -158,6 +166,7 @@ class ReacherVectorEnv(VectorEnv):
         return self._batch.reset(start), {}
 
     def step(self, actions):
+        """Steps every reacher in one Rust call; info ``"phi"`` is ``[n, 12]``."""
         if self.continuous:
             obs, phi, limit, restarted = self._batch.step_continuous(np.asarray(actions, dtype=np.float64))
         else:
