@@ -10,8 +10,9 @@ Cortex-M0 (QEMU micro:bit) by `sf-train hil`.
 2. `sf_gpi.export(net.state_dict(), layout="sfnet", ...)`: the blob, its golden vectors and the
    quantization report (ε_calib, action agreement, return ratio).
 3. On fresh states of the test tasks, the blob's folded GPI (the device's default mode, through
-   sf-infer) must choose PyTorch's action wherever PyTorch's best action leads the second by
-   more than 2·ε_calib, the margin the report certifies.
+   sf-infer) must give up at most 2·ε_calib of PyTorch's best Q value on every decision, and
+   choose PyTorch's action wherever PyTorch's best action leads the second by more than
+   2·ε_calib (the margin the report certifies).
 4. With --hil: `sf-train hil --board microbit --blob … --golden …` must be bit-exact.
 
 Writes OUT/psi.pt, OUT/reacher-torch.sfb, OUT/reacher-torch.golden.json, OUT/returns.json
@@ -153,27 +154,32 @@ def held_out_states(net, n, seed):
 
 
 def agreement(net, model, states, eps_calib):
-    """Per test task: PyTorch's GPI action against the blob's folded GPI (sf-infer), on the
-    states where PyTorch's margin exceeds 2·ε_calib, and on all states."""
+    """PyTorch's GPI against the blob's folded GPI (sf-infer, the device's mode) on each test
+    task. If |Q_f32 − Q_int| ≤ ε_calib, the blob's action gives up at most 2·ε_calib of
+    PyTorch's best value, and equals PyTorch's action wherever PyTorch's best leads its second
+    by more than 2·ε_calib: both are checked, with PyTorch's own Q values."""
     obs_int = np.array([model.observation_from_f64(s) for s in states], dtype=np.int16)
     with torch.no_grad():
         psi = net(torch.tensor(states, dtype=torch.float32))
-    certified = agree_cert = agree_all = 0
+    regrets, certified, agree_cert, agree_all = [], 0, 0, 0
     for k in TEST:
         w = np.eye(D)[k]
         q = gpi_q(psi, torch.tensor(w, dtype=torch.float32), len(TRAIN)).numpy().astype(np.float64)
         top2 = np.sort(q, axis=1)[:, -2:]
-        margin = top2[:, 1] - top2[:, 0]
         mine = q.argmax(axis=1)
         actions, _, _ = model.gpi_batch(obs_int, model.fold(model.task_from_f64(w)))
+        regrets.append(q.max(axis=1) - q[np.arange(len(q)), actions])
         same = actions == mine
-        cert = margin > 2 * eps_calib
+        cert = top2[:, 1] - top2[:, 0] > 2 * eps_calib
         certified += int(cert.sum())
         agree_cert += int((same & cert).sum())
         agree_all += int(same.sum())
+    regret = np.concatenate(regrets)
     total = len(states) * len(TEST)
-    return {"states": total, "certified": certified, "certified_agreement": agree_cert / max(certified, 1),
-            "agreement": agree_all / total}
+    return {"decisions": total, "agreement": agree_all / total, "regret_max": float(regret.max()),
+            "regret_mean": float(regret.mean()), "within_2eps": float((regret <= 2 * eps_calib).mean()),
+            "margin_over_2eps": certified,
+            "agreement_margin_over_2eps": None if certified == 0 else agree_cert / certified}
 
 
 def main():
@@ -216,7 +222,7 @@ def main():
         "return_ratio": report["return_ratio"],
         "python_check": check,
     }
-    ok = check["certified_agreement"] == 1.0
+    ok = check["within_2eps"] == 1.0 and check["agreement_margin_over_2eps"] in (None, 1.0)
     if args.hil:
         r = subprocess.run([args.sf_train, "hil", "--board", "microbit", "--blob", str(blob), "--golden",
                             str(golden), "--json"], capture_output=True, text=True)

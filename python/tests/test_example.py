@@ -19,8 +19,10 @@ def test_torch_to_blob_to_m0(sf_train, tmp_path):
     )
     assert r.returncode == 0, r.stdout + r.stderr
     s = json.loads((out / "summary.json").read_text())
-    assert s["python_check"]["certified"] > 0
-    assert s["python_check"]["certified_agreement"] == 1.0
+    c = s["python_check"]
+    assert c["decisions"] == 256 * 8
+    assert c["within_2eps"] == 1.0 and c["regret_max"] <= 2 * s["eps_calib"]
+    assert c["agreement_margin_over_2eps"] in (None, 1.0)
     assert s["hil"]["board"] == "microbit"
     assert s["hil"]["bit_exact"] and s["hil"]["mismatches"] == 0
     assert s["hil"]["golden_checked"] == 10 * 32 * 2 and s["hil"]["golden_mismatches"] == 0
