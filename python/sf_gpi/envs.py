@@ -162,8 +162,7 @@ class ReacherVectorEnv(VectorEnv):
         super().reset(seed=seed)
         if options and "w" in options:
             self.w = _task(options["w"], FEATURES, 'options["w"]')
-        start = _seed_of(self, seed) if seed is not None else int(self.np_random.integers(0, 2**63))
-        return self._batch.reset(start), {}
+        return self._batch.reset(_seed_of(self, seed)), {}
 
     def step(self, actions):
         """Steps every reacher in one Rust call; info ``"phi"`` is ``[n, 12]``."""
