@@ -121,42 +121,30 @@ impl MdpArg {
 #[derive(Subcommand)]
 pub enum Demo {
     /// SFQL against Q-learning from scratch over a sequence of four-room tasks.
-    Fourroom {
-        /// Tasks in the sequence.
-        #[arg(long, default_value_t = 20, value_parser = super::positive)]
-        tasks: usize,
-        /// Steps per task for each method.
-        #[arg(long, default_value_t = 20_000, value_parser = super::positive)]
-        steps: usize,
-        /// First seed of the tasks and learners.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Number of seeds to average over (2 or more for a spread).
-        #[arg(long, default_value_t = 5, value_parser = super::positive)]
-        seeds: usize,
-        /// Output directory for the plot and the JSON results.
-        #[arg(long, default_value = "out")]
-        out: PathBuf,
-    },
+    Fourroom(FourroomArgs),
     /// SFQL with KTD-SF ((cell, action) inputs) against SFQL with TD-SF on four rooms, and the
     /// coverage of KTD's 95 % posterior bounds against the exact SFs.
-    FourroomKtd {
-        /// Tasks in the sequence.
-        #[arg(long, default_value_t = 20, value_parser = super::positive)]
-        tasks: usize,
-        /// Steps per task for each method.
-        #[arg(long, default_value_t = 20_000, value_parser = super::positive)]
-        steps: usize,
-        /// First seed of the tasks and learners.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Number of seeds.
-        #[arg(long, default_value_t = 5, value_parser = super::positive)]
-        seeds: usize,
-        /// Output directory for `fourroom-ktd.json`.
-        #[arg(long, default_value = "out")]
-        out: PathBuf,
-    },
+    FourroomKtd(FourroomArgs),
+}
+
+/// The four-room demos' task sequence, seeds and output.
+#[derive(clap::Args)]
+pub struct FourroomArgs {
+    /// Tasks in the sequence.
+    #[arg(long, default_value_t = 20, value_parser = super::positive)]
+    tasks: usize,
+    /// Steps per task for each method.
+    #[arg(long, default_value_t = 20_000, value_parser = super::positive)]
+    steps: usize,
+    /// First seed of the tasks and learners.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Number of seeds to average over (2 or more for a spread).
+    #[arg(long, default_value_t = 5, value_parser = super::positive)]
+    seeds: usize,
+    /// Output directory for the plots and the JSON results.
+    #[arg(long, default_value = "out")]
+    out: PathBuf,
 }
 
 pub fn run(cmd: Tabular) -> anyhow::Result<ExitCode> {
@@ -265,10 +253,10 @@ pub fn run(cmd: Tabular) -> anyhow::Result<ExitCode> {
             }
             Ok(exit_for(report.all_agree))
         }
-        Tabular::Demo(Demo::Fourroom { tasks, steps, seed, seeds, out }) => {
+        Tabular::Demo(Demo::Fourroom(FourroomArgs { tasks, steps, seed, seeds, out })) => {
             fourroom(tasks, steps, seed, seeds, &out)
         }
-        Tabular::Demo(Demo::FourroomKtd { tasks, steps, seed, seeds, out }) => {
+        Tabular::Demo(Demo::FourroomKtd(FourroomArgs { tasks, steps, seed, seeds, out })) => {
             use sf_train::tabular::fourroom_ktd::{compare_ktd, FOURROOM_KTD};
             sf_train::outfile::check_dir(&out, "--out")?;
             let cfg = FourRoomConfig { tasks, steps_per_task: steps, seed, ..FourRoomConfig::default() };
