@@ -9,7 +9,7 @@ use sf_infer::{Error, FoldedTask, Model, Task};
 
 #[cfg(sf_signed)]
 use super::Link;
-use super::{own_crc, Platform, Reply, Serving, BUFFERS};
+use super::{own_crc, Platform, Reply, Serving, BUFFERS, FOLD_R, FOLD_V};
 
 /// The update message that ended a session (its fields only: a whole `HostMsg` is a chunk's
 /// size, which would stay in [`serve`]'s frame). None without feature `signed`.
@@ -74,15 +74,6 @@ pub(super) enum Answer {
 }
 
 impl Answer {
-    #[cfg(sf_signed)]
-    fn of(reply: Reply) -> Answer {
-        match reply {
-            Ok(DeviceMsg::Ack { offset }) => Answer::Ack(offset),
-            Ok(_) => Answer::Refused(Error::FrameMalformed),
-            Err((_, e)) => Answer::Refused(e),
-        }
-    }
-
     /// The message, once the next session knows whether the task is kept.
     pub(super) fn reply(self, task_kept: bool) -> Reply {
         match self {
@@ -100,8 +91,11 @@ impl Answer {
 #[cfg(sf_signed)]
 #[inline(never)]
 pub(super) fn begin<P: Platform>(link: &mut Link, len: u32, crc: u32, seq: u32, platform: &mut P) -> Answer {
-    let msg = HostMsg::BeginUpdate { len, crc, seq };
-    Answer::of(update(&msg, &mut link.updater, &mut link.serving, &mut FoldedTask::<0, 0>::new(), platform))
+    match step(&mut link.updater, &HostMsg::BeginUpdate { len, crc, seq }, platform) {
+        Ok(Done::Ack(offset)) => Answer::Ack(offset),
+        Ok(_) => Answer::Refused(Error::FrameMalformed),
+        Err((_, e)) => Answer::Refused(e),
+    }
 }
 
 /// One update message. After a `Commit` (handled here without feature `signed`, by [`commit`]
@@ -113,20 +107,14 @@ pub(super) fn begin<P: Platform>(link: &mut Link, len: u32, crc: u32, seq: u32, 
 /// Not inlined: its frame (a model, headers, the update's flash calls) is then on the stack only
 /// while an update message is handled, not under every decision in `serve`.
 #[inline(never)]
-pub(super) fn update<P: Platform, const V: usize, const R: usize>(
+pub(super) fn update<P: Platform>(
     msg: &HostMsg,
     updater: &mut Updater,
     serving: &mut Serving,
-    folded: &mut FoldedTask<V, R>,
+    folded: &mut FoldedTask<FOLD_V, FOLD_R>,
     platform: &mut P,
 ) -> Reply {
-    let Some(slots) = platform.slots() else { return Err((SEQ_UNKNOWN, Error::UpdateUnsupported)) };
-    let done = match updater.step(slots, &BUFFERS, msg) {
-        Some(Ok(done)) => done,
-        Some(Err(e)) => return Err((SEQ_UNKNOWN, e)),
-        None => return Err((SEQ_UNKNOWN, Error::FrameMalformed)),
-    };
-    match done {
+    match step(updater, msg, platform)? {
         Done::Ack(offset) => Ok(DeviceMsg::Ack { offset }),
         Done::Aborted => Ok(DeviceMsg::Pong),
         // With `signed`, a `Commit` never reaches here: [`commit`] takes it between sessions,
@@ -159,7 +147,6 @@ fn same_w(old: Option<Model<'_>>, new: &Model<'_>) -> bool {
 }
 
 /// Hands `msg` to the updater, on this build's slots.
-#[cfg(sf_signed)]
 fn step<P: Platform>(updater: &mut Updater, msg: &HostMsg, platform: &mut P) -> Result<Done, (u32, Error)> {
     let Some(slots) = platform.slots() else { return Err((SEQ_UNKNOWN, Error::UpdateUnsupported)) };
     match updater.step(slots, &BUFFERS, msg) {
