@@ -2,7 +2,9 @@
 //! as KTD ([`super::ktd`]) with the instrument `x(s, a)` in place of `h` on one side, which
 //! makes its mean exactly LSTD's on any samples, stochastic transitions included:
 //!
-//!     M = (Σ x hᵀ + (r/c)·I)⁻¹ Σ x φᵀ,   P = (Σ x hᵀ / r + I/c)⁻¹   (P₀ = c·I).
+//! ```text
+//! M = (Σ x hᵀ + (r/c)·I)⁻¹ Σ x φᵀ,   P = (Σ x hᵀ / r + I/c)⁻¹   (P₀ = c·I).
+//! ```
 //!
 //! It is the unbiased counterpart of KTD's residual solution, but `P` is not symmetric and is
 //! no posterior covariance, so it gives no ε; it is here to show, on the same samples, where
