@@ -18,7 +18,7 @@ use sf_train::deep::config::{ActionSpace, Head, Layout, TrainConfig};
 use sf_train::deep::net::NetShape;
 use sf_train::deep::policy::{DenseF32, SfPolicy};
 use sf_train::quant::ptq::{self, PtqOptions};
-use sf_train::quant::{calib, ExportOptions, Exported};
+use sf_train::quant::{calibration_states, ExportOptions, Exported};
 use sf_train::reacher::config::{ACTIONS, FEATURES, OBS_DIM, TRAIN_TARGETS};
 
 use crate::errors;
@@ -223,17 +223,7 @@ fn calibration(
     opts: &ExportOptions,
 ) -> PyResult<Vec<[f64; OBS_DIM]>> {
     let Some(obs) = calib_obs else {
-        let cfg = &meta.config;
-        return calib::rollout_states(
-            policy,
-            &meta.tasks,
-            &cfg.reacher,
-            &meta.tasks,
-            opts.calib,
-            cfg.epsilon_train,
-            calib::calibration_seed(opts.seed),
-        )
-        .map_err(errors::train);
+        return calibration_states(policy, meta, opts.calib, opts.seed).map_err(errors::train);
     };
     let a = obs.as_array();
     if a.ndim() != 2 || a.shape()[1] != OBS_DIM || a.shape()[0] == 0 {

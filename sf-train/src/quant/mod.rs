@@ -129,16 +129,7 @@ pub fn export_checkpoint(checkpoint: &Path, opts: &ExportOptions) -> anyhow::Res
         checkpoint.display(),
         meta.kind
     );
-    let cfg = &meta.config;
-    let states = calib::rollout_states(
-        &policy,
-        &meta.tasks,
-        &cfg.reacher,
-        &meta.tasks,
-        opts.calib,
-        cfg.epsilon_train,
-        calib::calibration_seed(opts.seed),
-    )?;
+    let states = calibration_states(&policy, &meta, opts.calib, opts.seed)?;
     let quantized = if policy.shape.is_universal() {
         let zs = calibration_tasks(&meta, CALIBRATION_DZ_DRAWS, opts.seed);
         ptq::quantize_universal(&policy, &states, &zs, &meta.tasks, &opts.ptq)?
@@ -146,6 +137,27 @@ pub fn export_checkpoint(checkpoint: &Path, opts: &ExportOptions) -> anyhow::Res
         ptq::quantize(&policy, &states, &opts.ptq)?
     };
     Ok(Exported { policy, meta, quantized, calibration: states })
+}
+
+/// Calibration states of a checkpoint's network: `n` states of ε-greedy GPI rollouts on its
+/// training tasks, with the training ε, from the calibration seed stream of `seed` (what
+/// `sf-train reacher export` and `sf_gpi.export` quantize with).
+pub fn calibration_states(
+    policy: &SfPolicy,
+    meta: &Meta,
+    n: usize,
+    seed: u64,
+) -> anyhow::Result<Vec<Observation>> {
+    let cfg = &meta.config;
+    calib::rollout_states(
+        policy,
+        &meta.tasks,
+        &cfg.reacher,
+        &meta.tasks,
+        n,
+        cfg.epsilon_train,
+        calib::calibration_seed(seed),
+    )
 }
 
 /// Whether a blob with `frac_bits` fractional bits of w can hold the reacher's tasks (the test
