@@ -86,10 +86,10 @@ def export(
     )
     if isinstance(weights, Mapping):
         tensors = {str(k): _as_f32(str(k), v) for k, v in weights.items()}
-        return _sf_gpi.export_state_dict(
+        return _sf_gpi.export_tensors(
             tensors, layout=layout, policies=policies, tasks=tasks, gamma=gamma, **common
         )
     path = os.fspath(weights)
     if os.path.isdir(path):
         return _sf_gpi.export_checkpoint(path, **common)
-    return _sf_gpi.export_safetensors(path, layout=layout, policies=policies, tasks=tasks, gamma=gamma, **common)
+    return _sf_gpi.export_tensors(path, layout=layout, policies=policies, tasks=tasks, gamma=gamma, **common)

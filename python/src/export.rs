@@ -306,52 +306,25 @@ fn export_weights(
     finish(py, Exported { policy, meta, quantized, calibration: states }, o)
 }
 
-/// `sf_gpi.export` on a state dict: `tensors` maps each name to a float32 array.
-#[pyfunction]
-#[pyo3(signature = (tensors, *, out, layout, policies=None, tasks=None, gamma=0.9, calib_obs=None,
-    head_bits=8, w_frac_bits=12, calib=4096, seed=0, held_out=2048, episodes=16, golden=None,
-    golden_obs=32, report=true))]
-#[allow(clippy::too_many_arguments)]
-pub fn export_state_dict(
-    py: Python<'_>,
-    tensors: HashMap<String, PyReadonlyArrayDyn<'_, f32>>,
-    out: PathBuf,
-    layout: &str,
-    policies: Option<usize>,
-    tasks: Option<Vec<Vec<f64>>>,
-    gamma: f64,
-    calib_obs: Option<PyReadonlyArrayDyn<'_, f64>>,
-    head_bits: u8,
-    w_frac_bits: u8,
-    calib: usize,
-    seed: u64,
-    held_out: usize,
-    episodes: usize,
-    golden: Option<PathBuf>,
-    golden_obs: usize,
-    report: bool,
-) -> PyResult<Py<PyAny>> {
-    let o =
-        options(out, head_bits, w_frac_bits, calib, seed, held_out, episodes, golden, golden_obs, report)?;
-    let tensors = tensors
-        .into_iter()
-        .map(|(k, a)| {
-            let a = a.as_array();
-            (k, Tensor { shape: a.shape().to_vec(), data: a.iter().copied().collect() })
-        })
-        .collect();
-    export_weights(py, tensors, layout, policies, tasks, gamma, calib_obs, &o)
+/// The raw weights `sf_gpi.export` takes: a state dict (each name to a float32 array) or the
+/// path of a safetensors file.
+#[derive(FromPyObject)]
+pub enum Weights<'py> {
+    /// A state dict.
+    Tensors(HashMap<String, PyReadonlyArrayDyn<'py, f32>>),
+    /// A safetensors file (read by candle, as sf-train reads checkpoints).
+    File(PathBuf),
 }
 
-/// `sf_gpi.export` on a safetensors file (read by candle, as sf-train reads checkpoints).
+/// `sf_gpi.export` on raw weights in `layout`.
 #[pyfunction]
-#[pyo3(signature = (path, *, out, layout, policies=None, tasks=None, gamma=0.9, calib_obs=None,
+#[pyo3(signature = (weights, *, out, layout, policies=None, tasks=None, gamma=0.9, calib_obs=None,
     head_bits=8, w_frac_bits=12, calib=4096, seed=0, held_out=2048, episodes=16, golden=None,
     golden_obs=32, report=true))]
 #[allow(clippy::too_many_arguments)]
-pub fn export_safetensors(
+pub fn export_tensors(
     py: Python<'_>,
-    path: PathBuf,
+    weights: Weights<'_>,
     out: PathBuf,
     layout: &str,
     policies: Option<usize>,
@@ -370,7 +343,16 @@ pub fn export_safetensors(
 ) -> PyResult<Py<PyAny>> {
     let o =
         options(out, head_bits, w_frac_bits, calib, seed, held_out, episodes, golden, golden_obs, report)?;
-    let tensors = read_safetensors(&path)?;
+    let tensors = match weights {
+        Weights::Tensors(map) => map
+            .into_iter()
+            .map(|(k, a)| {
+                let a = a.as_array();
+                (k, Tensor { shape: a.shape().to_vec(), data: a.iter().copied().collect() })
+            })
+            .collect(),
+        Weights::File(path) => read_safetensors(&path)?,
+    };
     export_weights(py, tensors, layout, policies, tasks, gamma, calib_obs, &o)
 }
 

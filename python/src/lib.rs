@@ -18,8 +18,7 @@ fn _sf_gpi(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<envs::ReacherSim>()?;
     m.add_class::<envs::ReacherBatch>()?;
     m.add_class::<envs::TabularSim>()?;
-    m.add_function(wrap_pyfunction!(export::export_state_dict, m)?)?;
-    m.add_function(wrap_pyfunction!(export::export_safetensors, m)?)?;
+    m.add_function(wrap_pyfunction!(export::export_tensors, m)?)?;
     m.add_function(wrap_pyfunction!(export::export_checkpoint, m)?)?;
     Ok(())
 }
