@@ -1,24 +1,31 @@
 #!/usr/bin/env bash
-# Universal successor features on the reacher: the headline D_z (configs/reacher-usfa.toml) and
-# its clean variant (configs/reacher-usfa-clean.toml), one run per seed, two jobs at a time
-# (2 cores); then each table, normalized by the DQN baselines of results/plain-5seeds (the shipped
-# SF-DQN table's baselines, seeds 0-4), into results/usfa and results/usfa-clean.
+# Universal successor features on the reacher, one run per variant and seed, two jobs at a time
+# (2 cores); then each variant's table, normalized by the DQN baselines of results/plain-5seeds
+# (the shipped SF-DQN table's baselines, seeds 0-4).
 # Usage: bench/usfa_transfer.sh [SEED...]        (default seeds: 0 1 2 3 4)
+# VARIANTS lists name=config=out triples; the default is the off-policy pair:
+#   headline=configs/reacher-usfa.toml=results/usfa clean=configs/reacher-usfa-clean.toml=results/usfa-clean
+# With its own exploration (results/usfa-own, results/usfa-own-clean):
+#   VARIANTS="own=configs/reacher-usfa-own.toml=results/usfa-own own-clean=configs/reacher-usfa-own-clean.toml=results/usfa-own-clean" bench/usfa_transfer.sh
 # A run whose directory already exists is resumed from its newest checkpoint.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds=("$@")
 [ ${#seeds[@]} -gt 0 ] || seeds=(0 1 2 3 4)
+read -r -a variants <<< "${VARIANTS:-headline=configs/reacher-usfa.toml=results/usfa clean=configs/reacher-usfa-clean.toml=results/usfa-clean}"
 cargo build --release -p sf-train
 runs=${RUNS:-runs-usfa}
-mkdir -p "$runs/headline" "$runs/clean" logs
+mkdir -p "$runs" logs
 # The runs use a copy, so a rebuild meanwhile cannot change the code of the later jobs.
 bin=$runs/sf-train
 cp target/release/sf-train "$bin"
 {
     for s in "${seeds[@]}"; do
-        echo "configs/reacher-usfa.toml $runs/headline/usfa-s$s $s"
-        echo "configs/reacher-usfa-clean.toml $runs/clean/usfa-s$s $s"
+        for v in "${variants[@]}"; do
+            IFS== read -r name config _ <<< "$v"
+            mkdir -p "$runs/$name"
+            echo "$config $runs/$name/usfa-s$s $s"
+        done
     done
 } | xargs -P 2 -L 1 sh -c '
     config=$0 out=$1 seed=$2
@@ -28,7 +35,8 @@ cp target/release/sf-train "$bin"
         > "logs/$name.log" 2>&1 || echo "FAILED: $name" >> logs/failures.log'
 seed_list=$(IFS=,; echo "${seeds[*]}")
 baselines=results/plain-5seeds/reacher-transfer.json
-"$bin" reacher results --runs "$runs/headline" --seeds "$seed_list" --episodes 30 \
-    --baselines "$baselines" --out "${OUT:-results/usfa}"
-"$bin" reacher results --runs "$runs/clean" --seeds "$seed_list" --episodes 30 \
-    --baselines "$baselines" --out "${OUT_CLEAN:-results/usfa-clean}"
+for v in "${variants[@]}"; do
+    IFS== read -r name _ out <<< "$v"
+    "$bin" reacher results --runs "$runs/$name" --seeds "$seed_list" --episodes 30 \
+        --baselines "$baselines" --out "$out"
+done

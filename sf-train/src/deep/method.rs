@@ -172,6 +172,11 @@ pub trait Method {
     /// A uniformly random action (prefilling a replay buffer).
     fn random_action(&self, rng: &mut ChaCha8Rng) -> Action;
 
+    /// Called at the first step of every episode on training task `task`, before [`Method::act`]:
+    /// a method whose behaviour changes per episode draws it here, from the run's stream (USFA's
+    /// own behaviour task). The default draws nothing.
+    fn begin_episode(&mut self, _task: usize, _rng: &mut ChaCha8Rng) {}
+
     /// The behaviour on training task `task`: the method's exploration at rate `epsilon`
     /// around its greedy choice.
     fn act(

@@ -256,9 +256,15 @@ impl Trainer {
         let end = stop_at.unwrap_or(total).min(total);
         let mut phi = [0.0; FEATURES];
         let mut last_eval = self.history.last().map(|h| h.eval_return);
+        // A trainer starts (or resumes) at an episode's first step.
+        let mut episode_begun = false;
         while self.step < end {
             // The task of this step; the counters below advance after it.
             let task = self.task();
+            if !episode_begun {
+                self.method.begin_episode(task, &mut self.rng);
+                episode_begun = true;
+            }
             let a = self.method.act(&self.obs, task, self.cfg.epsilon_train, &mut self.rng)?;
             let (next, done) = step(&mut self.env, a, &mut phi)?;
             if self.poison_features_at_step == Some(self.step) {
@@ -271,6 +277,7 @@ impl Trainer {
             self.replay.push(&self.obs, a, &f, &next)?;
             self.obs =
                 if done { self.env.reset(episode_seed(self.cfg.seed, self.step as u64 + 1)) } else { next };
+            episode_begun &= !done;
             self.step += 1;
             // Updates start once the replay holds `warmup` transitions (again after resuming from a
             // checkpoint without a saved buffer).

@@ -10,8 +10,9 @@
 //!
 //! Each update draws `z_per_sample` task vectors for every sampled transition and regresses
 //! `ψ̂(s, a, z)` on `φ + γ ψ̂⁻(s', a'_z, z)`, `a'_z = argmax_a ψ̂⁻(s', a, z)ᵀ z`: for each z an
-//! off-policy SF-DQN target of the policy greedy for z. Data are collected exactly as SF-DQN
-//! collects them, ε-greedy GPI over the training tasks.
+//! off-policy SF-DQN target of the policy greedy for z. By default data are collected exactly as
+//! SF-DQN collects them, ε-greedy GPI over the training tasks; `usfa.behaviour` makes a share of
+//! the episodes act on a z of their own ([`behaviour`]).
 //!
 //! As a [`Method`] it shares everything with SF-DQN but its shape, its targets and its
 //! evaluation, which are all in this file: its behaviour and evaluation run the network at the
@@ -19,6 +20,7 @@
 //! over its policies, so the two are compared on equal terms. It has no fixed source policies,
 //! hence no settling.
 
+pub mod behaviour;
 pub mod dz;
 
 use candle_core::{Device, Tensor};
@@ -45,6 +47,8 @@ pub struct Usfa {
     cfg: TrainConfig,
     dz: UsfaConfig,
     pub(crate) learner: Learner,
+    /// The behaviour task of the episode in progress, when it is not the training task.
+    episode_z: Option<Vec<f64>>,
 }
 
 impl Usfa {
@@ -73,6 +77,7 @@ impl Usfa {
             cfg: cfg.clone(),
             dz: cfg.usfa.clone().unwrap_or_default(),
             learner,
+            episode_z: None,
         })
     }
 
@@ -91,18 +96,29 @@ impl Method for Usfa {
         Action::Index(rng.random_range(0..ACTIONS))
     }
 
-    /// ε-greedy GPI over the candidates `w_0 … w_i`: the network at `[obs; w_j]`, one block each.
+    fn begin_episode(&mut self, task: usize, rng: &mut ChaCha8Rng) {
+        self.episode_z = self.dz.behaviour_task(&self.spec.tasks[task], rng);
+    }
+
+    /// ε-greedy GPI over the candidates `w_0 … w_i`, evaluated at `w_i`: the network at
+    /// `[obs; w_j]`, one block each. In an episode with its own behaviour task z, GPI over
+    /// `{z} ∪ {w_0 … w_i}` evaluated at z.
     fn act(&self, obs: &Observation, i: usize, epsilon: f64, rng: &mut ChaCha8Rng) -> anyhow::Result<Action> {
         if rng.random::<f64>() < epsilon {
             return Ok(self.random_action(rng));
         }
+        let trained = &self.spec.tasks[..=i];
+        let (at, own) = match &self.episode_z {
+            Some(z) => (z, Some(z)),
+            None => (&self.spec.tasks[i], None),
+        };
         let mut psi = Vec::new();
-        for z in &self.spec.tasks[..=i] {
+        for z in own.into_iter().chain(trained) {
             let x: Vec<f32> = obs.iter().map(|&v| v as f32).chain(z.iter().map(|&v| v as f32)).collect();
             psi.extend(self.learner.psi(x, 0)?);
         }
-        let d = self.spec.shape.features;
-        Ok(Action::Index(gpi_argmax(&psi, ACTIONS, d, &self.spec.tasks[i], 0..=i).1))
+        let (d, n) = (self.spec.shape.features, trained.len() + usize::from(own.is_some()));
+        Ok(Action::Index(gpi_argmax(&psi, ACTIONS, d, at, 0..n).1))
     }
 
     /// Every transition of `batch` with `z_per_sample` task vectors from D_z, each bootstrapped

@@ -13,6 +13,7 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use super::behaviour::{default_around_std, default_p_behaviour_train, Behaviour};
 use crate::reacher::config::{FEATURES, TEST_TARGETS};
 
 /// The `[usfa]` table of a training config.
@@ -31,6 +32,15 @@ pub struct UsfaConfig {
     /// Redraw any sparse z whose cosine with a test one-hot exceeds this (the clean variant).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exclude_test_cosine: Option<f64>,
+    /// The task the data are collected on ([`super::behaviour`]).
+    #[serde(default, skip_serializing_if = "Behaviour::is_train")]
+    pub behaviour: Behaviour,
+    /// With a drawn behaviour: the share of episodes on the current training task.
+    #[serde(default = "default_p_behaviour_train")]
+    pub p_behaviour_train: f64,
+    /// σ of [`Behaviour::Around`]'s draws.
+    #[serde(default = "default_around_std")]
+    pub around_std: f64,
 }
 
 fn default_z_per_sample() -> usize {
@@ -52,6 +62,9 @@ impl Default for UsfaConfig {
             p_train: default_p_train(),
             max_support: default_max_support(),
             exclude_test_cosine: None,
+            behaviour: Behaviour::Train,
+            p_behaviour_train: default_p_behaviour_train(),
+            around_std: default_around_std(),
         }
     }
 }
@@ -68,6 +81,7 @@ impl UsfaConfig {
         if !(1..=FEATURES).contains(&self.max_support) {
             return Err(format!("usfa.max_support = {} is outside 1..={FEATURES}", self.max_support));
         }
+        self.validate_behaviour()?;
         if let Some(c) = self.exclude_test_cosine {
             // Below 1/√12 every direction is within reach of some one-hot and nothing is left.
             if !(0.3..1.0).contains(&c) {
@@ -82,6 +96,11 @@ impl UsfaConfig {
         if !train.is_empty() && rng.random::<f64>() < self.p_train {
             return train[rng.random_range(0..train.len())].clone();
         }
+        self.sample_sparse(rng)
+    }
+
+    /// A task vector from D_z's sparse signed part (with the clean variant's exclusion).
+    pub fn sample_sparse(&self, rng: &mut impl Rng) -> Vec<f64> {
         loop {
             let z = sparse_unit(self.max_support, rng);
             match self.exclude_test_cosine {
@@ -110,7 +129,7 @@ fn sparse_unit(max_support: usize, rng: &mut impl Rng) -> Vec<f64> {
 }
 
 /// A standard normal draw (Box–Muller), never exactly 0.
-fn normal(rng: &mut impl Rng) -> f64 {
+pub(super) fn normal(rng: &mut impl Rng) -> f64 {
     loop {
         let u1: f64 = rng.random::<f64>();
         let u2: f64 = rng.random::<f64>();

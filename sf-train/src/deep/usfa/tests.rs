@@ -1,6 +1,8 @@
 use crate::deep::config::Backend;
 use crate::deep::fastmlp::FastSf;
 use crate::deep::sfdqn::tests::{learner_diff, online_diff, Bench};
+use crate::reacher::config::FEATURES;
+use rand::SeedableRng;
 
 use super::*;
 
@@ -82,4 +84,50 @@ fn the_fast_usfa_update_follows_the_candle_update_for_1000_updates() {
     assert!(moved > 0.05, "1000 updates moved the weights by only {moved}");
     assert!(w < 2e-5, "weights differ by {w} after 1000 updates");
     assert!(loss_diff < 1e-5, "losses differ by {loss_diff} (relative)");
+}
+
+/// With its own behaviour, an episode acts greedily on a drawn z by GPI over {z} ∪ the
+/// training tasks so far, evaluated at z: the action equals a brute-force argmax over those
+/// candidates' ψ̂ read one by one from the network, and it differs from the training task's
+/// action on some state (so the behaviour does change what is collected).
+#[test]
+fn an_own_z_episode_acts_by_gpi_over_z_and_the_training_tasks_at_z() {
+    use crate::deep::usfa::behaviour::Behaviour;
+    let cfg = TrainConfig {
+        method: crate::deep::config::Method::Usfa,
+        usfa: Some(UsfaConfig { behaviour: Behaviour::Dz, p_behaviour_train: 0.0, ..UsfaConfig::default() }),
+        ..TrainConfig::default()
+    };
+    let mut m = Usfa::new(&cfg, Objective::train_targets()).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let i = 2;
+    let trained_action = |m: &mut Usfa, obs: &Observation, rng: &mut ChaCha8Rng| {
+        let own = m.episode_z.take();
+        let a = m.act(obs, i, 0.0, rng).unwrap();
+        m.episode_z = own;
+        a
+    };
+    let mut differ = 0;
+    for k in 0..40 {
+        m.begin_episode(i, &mut rng);
+        let z = m.episode_z.clone().expect("p_behaviour_train = 0 draws a z every episode");
+        let obs: Observation = std::array::from_fn(|j| ((k * 7 + j * 3) % 11) as f64 / 5.0 - 1.0);
+        let got = m.act(&obs, i, 0.0, &mut rng).unwrap();
+        let mut best = (f64::NEG_INFINITY, usize::MAX);
+        for c in std::iter::once(&z).chain(&m.spec.tasks[..=i]) {
+            let x: Vec<f32> = obs.iter().map(|&v| v as f32).chain(c.iter().map(|&v| v as f32)).collect();
+            let psi = m.learner.psi(x, 0).unwrap();
+            for a in 0..ACTIONS {
+                let q: f64 = (0..FEATURES).map(|f| f64::from(psi[a * FEATURES + f]) * z[f]).sum();
+                if q > best.0 {
+                    best = (q, a);
+                }
+            }
+        }
+        assert_eq!(got, Action::Index(best.1), "episode {k}, z {z:?}");
+        if trained_action(&mut m, &obs, &mut rng) != got {
+            differ += 1;
+        }
+    }
+    assert!(differ > 0, "the drawn z never changed the action");
 }
