@@ -20,7 +20,7 @@ fn log_every(total: usize) -> usize {
     (total / 20).clamp(1, 10_000)
 }
 
-fn load_config(path: &Path, seed: Option<u64>) -> anyhow::Result<TrainConfig> {
+pub(super) fn load_config(path: &Path, seed: Option<u64>) -> anyhow::Result<TrainConfig> {
     let path = super::resolve_input(path, "--config")?;
     let mut cfg = TrainConfig::from_file(&path)?;
     if let Some(s) = seed {
@@ -40,6 +40,14 @@ pub(super) fn single_thread() {
 }
 
 fn run_trainer(mut t: Trainer, quiet: bool) -> anyhow::Result<ExitCode> {
+    let (_, line) = train_to_end(&mut t, quiet)?;
+    println!("{line}");
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Trains `t` to the end of its run with the progress output; returns the last checkpoint and
+/// a line that says what this process did.
+pub(super) fn train_to_end(t: &mut Trainer, quiet: bool) -> anyhow::Result<(std::path::PathBuf, String)> {
     single_thread();
     let mut pb = Progress::new(t.total_steps(), log_every(t.total_steps()), "step", quiet);
     pb.start_at(t.step);
@@ -56,13 +64,13 @@ fn run_trainer(mut t: Trainer, quiet: bool) -> anyhow::Result<ExitCode> {
     let dir = result?;
     let secs = started.elapsed().as_secs_f64();
     let (steps, updates) = (t.step - first, t.updates - first_updates);
-    println!(
+    let line = format!(
         "trained {steps} steps, {updates} updates in {secs:.0} s ({:.0} env steps/s, {:.0} updates/s); checkpoint {}",
         steps as f64 / secs,
         updates as f64 / secs,
         dir.display()
     );
-    Ok(ExitCode::SUCCESS)
+    Ok((dir, line))
 }
 
 /// `reacher train`.

@@ -1,5 +1,6 @@
 //! One module per command group; each returns the process exit code.
 
+pub mod adapt;
 pub mod baseline;
 pub mod deep;
 pub mod export;

@@ -105,6 +105,10 @@ pub enum ReacherCmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Learn a new task from a finished SF-DQN or USFA run, starting from GPI zero-shot: a new
+    /// ψ for the task trained with GPI over the old policies as behaviour (SF-DQN), or the
+    /// universal network fine-tuned at z = w (USFA); writes its learning curve.
+    Adapt(super::adapt::AdaptCli),
     /// Settle a finished run: freeze its policies and fit their SFs to them with more updates
     /// on its replay buffer, into a new run directory (no environment steps).
     Settle {
@@ -242,6 +246,7 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
             let dir = sf_train::deep::average::average_run(&run, &out, &command)?;
             println!("averaged {} into {}", run.display(), dir.display());
         }
+        ReacherCmd::Adapt(a) => return super::adapt::run(a),
         ReacherCmd::Settle { run, out, updates, targets, quiet } => {
             return super::deep::settle(&run, &out, updates, targets, quiet)
         }

@@ -35,8 +35,15 @@ pub struct EvalPoint {
     pub task: usize,
     /// Mean evaluation return (GPI over the policies learned so far, on that task).
     pub eval_return: f64,
-    /// Mean training loss since the previous point.
+    /// Mean training loss since the previous point; NaN (written as JSON `null`) for a point
+    /// with no update before it, such as an adapted run's zero-shot point.
+    #[serde(deserialize_with = "nan_for_null")]
     pub loss: f64,
+}
+
+/// serde_json writes a NaN as `null`; read it back as NaN.
+fn nan_for_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// What a checkpoint's `meta.json` holds.

@@ -81,6 +81,33 @@ impl Learner {
         Ok(())
     }
 
+    /// Sets the online and target weights from tensors by checkpoint name; every variable of
+    /// the network must be among them (extra tensors are an error too, so nothing is dropped
+    /// unseen). Adam's moments restart, as after [`Learner::load`].
+    pub fn set_weights(
+        &mut self,
+        online: &std::collections::HashMap<String, Tensor>,
+        target: &std::collections::HashMap<String, Tensor>,
+    ) -> anyhow::Result<()> {
+        for (vars, map) in [(&self.online, online), (&self.target, target)] {
+            let data = vars.data().lock().map_err(|_| anyhow::anyhow!("poisoned var map"))?;
+            anyhow::ensure!(
+                data.len() == map.len(),
+                "{} tensors for a network of {} variables",
+                map.len(),
+                data.len()
+            );
+            for (name, var) in data.iter() {
+                let t = map.get(name).ok_or_else(|| anyhow::anyhow!("no tensor {name} for the network"))?;
+                var.set(t)?;
+            }
+        }
+        if self.fast.is_some() {
+            self.fast = Some(FastSf::from_vars(&self.shape, &self.tasks, &self.online, &self.target)?);
+        }
+        Ok(())
+    }
+
     /// ψ̂ of the online network at one input row `x` (`shape.inputs` long), flattened
     /// `(j·A + a)·d + k`; the fast update computes only policies `0..=last`.
     pub fn psi(&self, x: Vec<f32>, last: usize) -> anyhow::Result<Vec<f32>> {

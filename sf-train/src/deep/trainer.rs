@@ -25,7 +25,10 @@ use crate::env::Env;
 use crate::reacher::config::FEATURES;
 use crate::reacher::env::{Observation, Reacher};
 
+mod adapt;
 mod offline;
+
+pub use adapt::AdaptSettings;
 
 #[cfg(test)]
 pub(crate) use offline::random_replay;
