@@ -4,6 +4,7 @@
 //! (steps, task indices) are labelled as integers.
 
 pub mod action_box;
+pub mod bands;
 
 use std::path::Path;
 
