@@ -164,3 +164,34 @@ fn bad_adaptations_are_refused_by_name() {
     let e = stderr(&["reacher", "adapt", "--checkpoint", s, "--target", "8", "--out", o]);
     assert!(e.contains("already holds a run; pass --resume"), "{e}");
 }
+
+/// USFA adapts by fine-tuning at z = w: the same network (no new head), w joins the candidates,
+/// and the curve starts at USFA-GPI over C = {w} ∪ the training tasks, `reacher eval`'s number.
+#[test]
+fn usfa_is_fine_tuned_at_z_equals_w_from_its_zero_shot_gpi() {
+    use sf_train::deep::config::Method;
+    use sf_train::deep::usfa::behaviour::Behaviour;
+    use sf_train::deep::usfa::UsfaConfig;
+    let dir = run_dir("usfa-src");
+    let cfg = TrainConfig {
+        method: Method::Usfa,
+        usfa: Some(UsfaConfig { behaviour: Behaviour::Dz, ..UsfaConfig::default() }),
+        steps_per_task: 300,
+        ..tiny()
+    };
+    let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+    t.train(None, |_| {}).unwrap();
+    let out = run_dir("usfa-out");
+    let mut a = Trainer::adapt(&dir, &settings(400), &out, "test".into()).unwrap();
+    let (policy, meta) = load_policy(&dir).unwrap();
+    let report =
+        evaluate(&policy, &meta.tasks, &meta.config.reacher, &[one_hot(8)], 3, 3, meta.config.epsilon_test)
+            .unwrap();
+    assert_eq!(a.history[0].eval_return, report.tasks[0].gpi_return);
+    let ckpt = a.train(None, |_| {}).unwrap();
+    let m = read_meta(&ckpt).unwrap();
+    assert_eq!((m.kind.as_str(), m.shape.policies, m.tasks.len()), ("usfa", 1, 5));
+    // Adaptation acts on w itself, whatever the source's behaviour was.
+    assert_eq!(m.config.usfa.map(|u| u.behaviour), Some(Behaviour::Train));
+    assert_eq!(m.history.iter().filter(|h| h.task == 4).count(), 3);
+}
