@@ -1,5 +1,6 @@
-//! Continuous-action baselines on the reacher, each on one task `w`, scored on the same episode
-//! starts as `reacher eval` (`sf-train reacher baseline`).
+//! Baselines on the reacher, each on one task `w`: the continuous-action ones scored on the
+//! episode starts of `reacher eval` (`sf-train reacher baseline`), the discrete references on
+//! those of `reacher results` (`sf-train reacher references`).
 //!
 //! - [`model`]: the true simulator as a look-ahead: a world rebuilt at a raw state, which the
 //!   tests show to be bit-identical to the running one.
@@ -9,14 +10,23 @@
 //! - [`greedy`]: one-step greedy on the true model over a fixed candidate set.
 //! - [`mpc`]: CEM over a short horizon on the true model, replanned every step: the top of
 //!   the scale.
+//! - [`protocol`]: discrete planners scored on `reacher results`' own episodes and ε stream.
+//! - [`discrete_mpc`]: CEM over sequences of the 9 discrete actions on the true model,
+//!   replanned every step: the top of the discrete scale (`sf-train reacher references`).
+//! - [`discrete_greedy`]: one-step greedy over the 9 discrete actions on the true model.
+//! - [`references`]: the file `reacher references` writes, and one seed × target of it.
 //! - [`td3`]: TD3 trained on the task with the DQN baseline's budget and widths.
 //!
 //! The planners know the simulator; TD3 and the SF methods learn from samples only.
 
+pub mod discrete_greedy;
+pub mod discrete_mpc;
 pub mod episodes;
 pub mod greedy;
 pub mod model;
 pub mod mpc;
+pub mod protocol;
+pub mod references;
 pub mod td3;
 
 use rand::Rng;
