@@ -19,6 +19,7 @@ pub mod outfile;
 pub mod plot;
 pub mod quant;
 pub mod reacher;
+pub mod report;
 pub mod setup;
 pub mod signing;
 pub mod sweep;
