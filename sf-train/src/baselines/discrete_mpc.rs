@@ -74,7 +74,11 @@ impl Default for DiscreteCemSettings {
 impl DiscreteCemSettings {
     /// Checks the settings, naming the bad one by its flag.
     pub fn validate(&self) -> Result<(), String> {
-        for (flag, v) in [("--horizon", self.horizon), ("--population", self.population), ("--iterations", self.iterations)] {
+        for (flag, v) in [
+            ("--horizon", self.horizon),
+            ("--population", self.population),
+            ("--iterations", self.iterations),
+        ] {
             if v == 0 {
                 return Err(format!("{flag} {v}: must be at least 1"));
             }
@@ -142,7 +146,12 @@ pub struct DiscreteCem {
 
 impl DiscreteCem {
     /// A planner for task `w`, its randomness from `seed`.
-    pub fn new(cfg: &ReacherConfig, w: &[f64], settings: DiscreteCemSettings, seed: u64) -> anyhow::Result<Self> {
+    pub fn new(
+        cfg: &ReacherConfig,
+        w: &[f64],
+        settings: DiscreteCemSettings,
+        seed: u64,
+    ) -> anyhow::Result<Self> {
         settings.validate().map_err(anyhow::Error::msg)?;
         Ok(DiscreteCem {
             model: TrueModel::new(cfg).map_err(anyhow::Error::msg)?,
@@ -216,7 +225,12 @@ impl DiscreteCem {
     }
 
     /// [`Self::plan_with`] without a visitor.
-    pub fn plan(&mut self, state: [f64; 4], warm: Option<&[usize]>, len: usize) -> anyhow::Result<(Plan, f64)> {
+    pub fn plan(
+        &mut self,
+        state: [f64; 4],
+        warm: Option<&[usize]>,
+        len: usize,
+    ) -> anyhow::Result<(Plan, f64)> {
         self.plan_with(state, warm, len, &mut |_, _| {})
     }
 }
@@ -255,7 +269,13 @@ mod tests {
 
     /// A small budget for the tests: 24 × 3 rounds of 8 steps.
     fn small() -> DiscreteCemSettings {
-        DiscreteCemSettings { horizon: 8, population: 24, iterations: 3, elites: 4, ..DiscreteCemSettings::default() }
+        DiscreteCemSettings {
+            horizon: 8,
+            population: 24,
+            iterations: 3,
+            elites: 4,
+            ..DiscreteCemSettings::default()
+        }
     }
 
     fn states() -> [([f64; 4], usize); 3] {
@@ -411,7 +431,13 @@ mod tests {
         assert!(e.contains("--population 0"), "{e}");
         assert!(DiscreteCemSettings { smoothing: 1.0, ..d }.validate().is_err());
         assert!(DiscreteCemSettings { gamma: 1.5, ..d }.validate().is_err());
-        assert!(DiscreteCem::new(&ReacherConfig::default(), &one_hot(4), DiscreteCemSettings { iterations: 0, ..d }, 0).is_err());
+        assert!(DiscreteCem::new(
+            &ReacherConfig::default(),
+            &one_hot(4),
+            DiscreteCemSettings { iterations: 0, ..d },
+            0
+        )
+        .is_err());
         assert_eq!(d.steps_per_decision(), 24 * 5 * 20);
     }
 }

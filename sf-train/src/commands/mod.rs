@@ -9,6 +9,8 @@ pub mod lq;
 pub mod progress;
 pub mod qbox;
 pub mod reacher;
+pub mod references;
+pub mod report;
 pub mod sign;
 pub mod sweep;
 pub mod tabular;

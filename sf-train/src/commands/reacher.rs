@@ -172,6 +172,12 @@ pub enum ReacherCmd {
     /// A continuous-action baseline (one-step greedy or CEM-MPC on the true simulator, or TD3
     /// trained on the task) on each target, scored on `reacher eval`'s episode starts.
     Baseline(super::baseline::BaselineCli),
+    /// The references of the transfer tables on their own episodes: a discrete MPC oracle (CEM
+    /// over the 9 actions on the true simulator), one-step greedy and random, per seed × target.
+    References(super::references::ReferencesCli),
+    /// Transfer tables normalized by their DQN and by the MPC oracle of `references`, with the
+    /// IQM and its stratified-bootstrap interval (report.md, report.json, report.png).
+    Report(super::report::ReportCli),
     /// Quantize an SF-DQN checkpoint to an int8 sf-infer blob (post-training quantization).
     Export(super::export::ExportCli),
     /// Q_w(s, ·) over the action box of a continuous blob at a few states of one episode, with
@@ -227,6 +233,8 @@ pub fn run(cmd: ReacherCmd) -> anyhow::Result<ExitCode> {
         ReacherCmd::Export(a) => return super::export::export(&a),
         ReacherCmd::QBox(a) => return super::qbox::q_box(&a),
         ReacherCmd::Baseline(a) => return super::baseline::baseline(&a),
+        ReacherCmd::References(a) => return super::references::references(&a),
+        ReacherCmd::Report(a) => return super::report::report(&a),
         ReacherCmd::Results { runs, seeds, episodes, out, epsilon, baselines } => {
             return super::deep::results(
                 &runs,
