@@ -138,12 +138,12 @@ mod tests {
     #[test]
     fn labelled_paths_need_both_halves() {
         assert_eq!(
-            parse_labelled("--table", "USFA=results/usfa/x.json").unwrap_or_default(),
-            ("USFA".to_string(), PathBuf::from("results/usfa/x.json"))
+            parse_labelled("--table", "USFA=tables/usfa.json").unwrap_or_default(),
+            ("USFA".to_string(), PathBuf::from("tables/usfa.json"))
         );
         // A path may hold '=' itself; only the first one splits.
         assert_eq!(parse_labelled("--table", "a=b=c").map(|p| p.1).unwrap_or_default(), PathBuf::from("b=c"));
-        for bad in ["results/usfa/x.json", "=x.json", "USFA=", " =x"] {
+        for bad in ["tables/usfa.json", "=x.json", "USFA=", " =x"] {
             let e = parse_labelled("--table", bad).unwrap_err().to_string();
             assert!(e.contains(&format!("--table {bad}: give LABEL=PATH")), "{e}");
         }
