@@ -61,11 +61,14 @@ fn first_reach(m: &[(usize, f64)], level: f64) -> Option<usize> {
     m.iter().find(|p| p.1 >= level).map(|p| p.0)
 }
 
+/// A learning curve: (step, mean return).
+type Curve = Vec<(usize, f64)>;
+
 struct TargetCurves {
     target: usize,
     /// Per seed: adaptation's and DQN's curves.
-    adapt: Vec<Vec<(usize, f64)>>,
-    dqn: Vec<Vec<(usize, f64)>>,
+    adapt: Vec<Curve>,
+    dqn: Vec<Curve>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -100,7 +103,7 @@ fn main() -> anyhow::Result<()> {
             .collect()
     };
     // The mean over the 8 targets, per seed: one more "target".
-    let mean_over = |pick: &dyn Fn(&TargetCurves) -> &Vec<Vec<(usize, f64)>>, points: &[usize]| {
+    let mean_over = |pick: &dyn Fn(&TargetCurves) -> &Vec<Curve>, points: &[usize]| {
         (0..seeds.len())
             .map(|si| {
                 points
@@ -118,7 +121,7 @@ fn main() -> anyhow::Result<()> {
     let mut rows = Vec::new();
     let mut panels = Vec::new();
     let mut json_targets = Vec::new();
-    let groups: Vec<(String, &Vec<Vec<(usize, f64)>>, &Vec<Vec<(usize, f64)>>)> = all
+    let groups: Vec<(String, &Vec<Curve>, &Vec<Curve>)> = all
         .iter()
         .map(|t| (format!("target {}", t.target), &t.adapt, &t.dqn))
         .chain(std::iter::once(("mean of the 8 targets".to_string(), &mean_adapt, &mean_dqn)))
