@@ -90,8 +90,14 @@ fn main() -> anyhow::Result<()> {
     }
     // The evaluation points: adaptation's, 0..=steps; DQN's from its first point on.
     let xs: Vec<usize> = all[0].adapt[0].iter().map(|p| p.0).filter(|&x| x <= steps).collect();
-    let dqn_xs: Vec<usize> = all[0].dqn[0].iter().map(|p| p.0).collect();
-    let dqn_end = *dqn_xs.last().unwrap_or(&steps);
+    // DQN's points within the same budget, which every seed has; its 4x end, which only the
+    // seeds trained that long have.
+    let dqn_xs: Vec<usize> = all[0].dqn[0].iter().map(|p| p.0).filter(|&x| x <= steps).collect();
+    let dqn_end =
+        all.iter().flat_map(|t| t.dqn.iter()).filter_map(|c| c.last().map(|p| p.0)).max().unwrap_or(steps);
+    let long_seeds: Vec<usize> = (0..seeds.len())
+        .filter(|&si| all.iter().all(|t| t.dqn[si].last().map(|p| p.0) == Some(dqn_end)))
+        .collect();
     let band = |curves: &[Vec<(usize, f64)>], points: &[usize]| -> anyhow::Result<Vec<(usize, f64, f64)>> {
         points
             .iter()
@@ -126,14 +132,28 @@ fn main() -> anyhow::Result<()> {
         .map(|t| (format!("target {}", t.target), &t.adapt, &t.dqn))
         .chain(std::iter::once(("mean of the 8 targets".to_string(), &mean_adapt, &mean_dqn)))
         .collect();
+    // The 4x return of each target: the mean over the seeds trained that long; the mean
+    // target's is the mean of the 8 (the same seeds throughout).
+    let mut fourx: Vec<Option<f64>> = all
+        .iter()
+        .map(|t| {
+            let v: Vec<f64> = long_seeds.iter().filter_map(|&si| at(&t.dqn[si], dqn_end).ok()).collect();
+            (!v.is_empty() && dqn_end > steps).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        })
+        .collect();
+    let known: Vec<f64> = fourx.iter().flatten().copied().collect();
+    fourx.push((known.len() == all.len()).then(|| known.iter().sum::<f64>() / known.len() as f64));
     let (mut points_ok, mut points_all) = (0, 0);
-    for (name, adapt, dqn) in &groups {
+    let long: Vec<String> = long_seeds.iter().map(|&si| seeds[si].to_string()).collect();
+    let four_x_label =
+        format!("DQN from scratch after {}k steps (seeds {})", dqn_end / 1000, long.join(", "));
+    for ((name, adapt, dqn), dqn_4x) in groups.iter().zip(&fourx) {
         let a = band(adapt, &xs)?;
         let d = band(dqn, &dqn_xs)?;
         let am: Vec<(usize, f64)> = a.iter().map(|p| (p.0, p.1)).collect();
         let dm: Vec<(usize, f64)> = d.iter().map(|p| (p.0, p.1)).collect();
         let dqn_final = at(&dm, steps)?;
-        let dqn_4x = at(&dm, dqn_end)?;
+        let dqn_4x = *dqn_4x;
         let adapt_reach = first_reach(&am, dqn_final);
         let dqn_reach = first_reach(&dm, dqn_final);
         // Every evaluation point both curves have, within the same budget.
@@ -155,11 +175,11 @@ fn main() -> anyhow::Result<()> {
             _ => None,
         };
         rows.push(format!(
-            "| {name} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {above} of {} | {:+.2} at {}k |",
+            "| {name} | {:.2} | {:.2} | {:.2} | {} | {:.2} | {} | {} | {} | {above} of {} | {:+.2} at {}k |",
             a[0].1,
             at(&am, steps)?,
             dqn_final,
-            dqn_4x,
+            dqn_4x.map_or("–".into(), |v| format!("{v:.2}")),
             a.iter().find(|p| p.0 == 20_000.min(steps)).map_or(f64::NAN, |p| p.1),
             adapt_reach.map_or("not reached".into(), |x| format!("{}k", x / 1000)),
             dqn_reach.map_or("–".into(), |x| format!("{}k", x / 1000)),
@@ -172,18 +192,14 @@ fn main() -> anyhow::Result<()> {
             v.iter().filter(|p| p.0 <= upto).map(|p| (p.0 as f64, p.1, p.1 - p.2, p.1 + p.2)).collect()
         };
         let level = |y: f64| vec![(0.0, y, y, y), (steps as f64, y, y, y)];
-        panels.push(Panel {
-            title: name.clone(),
-            bands: vec![
-                Band {
-                    label: "SFDQN adapting from GPI zero-shot",
-                    points: to_band(&a, steps),
-                    dashed: false,
-                },
-                Band { label: "DQN from scratch", points: to_band(&d, steps), dashed: false },
-                Band { label: "DQN from scratch after 4x the steps", points: level(dqn_4x), dashed: true },
-            ],
-        });
+        let mut bands = vec![
+            Band { label: "SFDQN adapting from GPI zero-shot", points: to_band(&a, steps), dashed: false },
+            Band { label: "DQN from scratch", points: to_band(&d, steps), dashed: false },
+        ];
+        if let Some(y) = dqn_4x {
+            bands.push(Band { label: four_x_label.as_str(), points: level(y), dashed: true });
+        }
+        panels.push(Panel { title: name.clone(), bands });
         json_targets.push(json!({
             "name": name,
             "adapt": a,
@@ -219,6 +235,7 @@ fn main() -> anyhow::Result<()> {
             "seeds": seeds,
             "steps": steps,
             "dqn_steps": dqn_end,
+            "dqn_4x_seeds": long_seeds.iter().map(|&si| seeds[si]).collect::<Vec<_>>(),
             "interval": "95 % Student t over seeds",
             "points_at_or_above_dqn": points_ok,
             "points": points_all,
@@ -231,13 +248,14 @@ fn main() -> anyhow::Result<()> {
          {} seeds; returns of 100-step episodes, the mean over seeds of 20 evaluation episodes per \
          point (ε = 0.03, the run's seed), every 5 000 steps. Adaptation: `reacher adapt` of the \
          finished SF-DQN run, {steps} steps. DQN: from scratch on the task, the same episodes; \
-         \"final\" is after {steps} steps (the same budget), \"4×\" after {dqn_end}. Steps to reach \
+         \"final\" is after {steps} steps (the same budget), \"4×\" after {dqn_end}, over seeds {}. Steps to reach \
          DQN's final return: the first point at which the mean curve is at or above it. Points at or \
          above DQN: evaluation points 5k..{}k where adaptation's mean ≥ DQN's.\n\n\
          | task | zero-shot | adapted, final | DQN, final | DQN, 4× | adapted at 20k | adapted reaches DQN's final | DQN reaches its final | ratio | points at or above DQN | worst adapted − DQN |\n\
          |---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n{}\n\n\
          Over the 8 targets: adaptation at or above DQN at {points_ok} of {points_all} evaluation points.\n",
         seeds.len(),
+        long.join(", "),
         steps / 1000,
         rows.join("\n")
     );

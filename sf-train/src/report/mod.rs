@@ -167,7 +167,7 @@ pub fn build(inputs: &Inputs, command: &str) -> anyhow::Result<Report> {
         let source = t.path.display().to_string();
         methods.push(method(t.label.clone(), source.clone(), &gpi, reps, seed));
         if own.len() == t.file.rows.len() {
-            methods.push(method(format!("{} own z", t.label), source.clone(), &own, reps, seed));
+            methods.push(method(format!("{}, π_w alone", t.label), source.clone(), &own, reps, seed));
         }
     }
     // The reference rows, on the first table's DQN scale.
@@ -405,7 +405,8 @@ mod tests {
         let usfa = table("usfa", "usfa");
         let refs = references_for(&usfa);
         let r = build(&inputs(vec![usfa.clone()], refs, None), "test").unwrap_or_else(|e| panic!("{e}"));
-        let own = r.methods.iter().find(|m| m.name == "usfa own z").unwrap_or_else(|| panic!("no own z row"));
+        let own =
+            r.methods.iter().find(|m| m.name == "usfa, π_w alone").unwrap_or_else(|| panic!("no π_w row"));
         for (e, row) in own.entries.iter().zip(&usfa.file.rows) {
             let want = row.normalized_own_z.unwrap_or(f64::NAN);
             assert!((e.by_dqn - want).abs() < 1e-12, "{} vs {want}", e.by_dqn);
