@@ -12,7 +12,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds=("$@")
 [ ${#seeds[@]} -gt 0 ] || seeds=(0 1 2 3 4)
-read -r -a variants <<< "${VARIANTS:-headline=configs/reacher-usfa.toml=results/usfa clean=configs/reacher-usfa-clean.toml=results/usfa-clean}"
+default_variants="headline=configs/reacher-usfa.toml=results/usfa clean=configs/reacher-usfa-clean.toml=results/usfa-clean"
+read -r -a variants <<< "${VARIANTS:-$default_variants}"
 cargo build --release -p sf-train
 runs=${RUNS:-runs-usfa}
 mkdir -p "$runs" logs
