@@ -2,6 +2,9 @@
 //! copy of a source head, the old heads come over unchanged, resume and the NaN stop work, and
 //! bad input is refused by name. The real curves are `bench/adapt_curves.sh`.
 
+mod deep_common;
+use deep_common::tiny;
+
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -12,24 +15,8 @@ use sf_train::deep::method::{one_hot, Objective};
 use sf_train::deep::results::load_policy;
 use sf_train::deep::trainer::{AdaptSettings, Trainer};
 
-fn tiny() -> TrainConfig {
-    TrainConfig {
-        replay: 10_000,
-        target_sync: 100,
-        steps_per_task: 600,
-        warmup: 100,
-        hidden: vec![16, 16],
-        eval_every: 300,
-        eval_episodes: 2,
-        checkpoint_every: 300,
-        ..TrainConfig::default()
-    }
-}
-
 fn run_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sf-adapt-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    deep_common::run_dir("adapt", name)
 }
 
 /// A finished tiny SF-DQN run on the four training targets.

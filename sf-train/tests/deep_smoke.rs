@@ -2,6 +2,9 @@
 //! with the last good checkpoint kept, configs fail with the field named. The real run is
 //! `bench/reacher_transfer.sh`; this is the CI smoke test.
 
+mod deep_common;
+use deep_common::tiny;
+
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -12,24 +15,8 @@ use sf_train::deep::results::{collect, load_policy};
 use sf_train::deep::sfdqn::Settle;
 use sf_train::deep::trainer::Trainer;
 
-fn tiny() -> TrainConfig {
-    TrainConfig {
-        replay: 10_000,
-        target_sync: 100,
-        steps_per_task: 600,
-        warmup: 100,
-        hidden: vec![16, 16],
-        eval_every: 150,
-        eval_episodes: 1,
-        checkpoint_every: 300,
-        ..TrainConfig::default()
-    }
-}
-
 fn run_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sf-deep-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    deep_common::run_dir("deep", name)
 }
 
 #[test]

@@ -116,6 +116,13 @@ struct Raw {
     oracle: f64,
 }
 
+impl Raw {
+    /// `x` on the row's seed and target, with the row's random and DQN returns and `oracle`.
+    fn of(row: &tables::TableRow, oracle: f64, x: f64) -> Raw {
+        Raw { seed: row.seed, target: row.target, raw: x, random: row.random, dqn: row.dqn, oracle }
+    }
+}
+
 fn method(name: String, source: String, raws: &[Raw], reps: usize, seed: u64) -> Method {
     let entries: Vec<Entry> = raws
         .iter()
@@ -150,14 +157,7 @@ pub fn build(inputs: &Inputs, command: &str) -> anyhow::Result<Report> {
         let mut own = Vec::new();
         for row in &t.file.rows {
             let r = reference_for(refs, rp, t, "--table", row)?;
-            let raw = |x| Raw {
-                seed: row.seed,
-                target: row.target,
-                raw: x,
-                random: row.random,
-                dqn: row.dqn,
-                oracle: r.oracle,
-            };
+            let raw = |x| Raw::of(row, r.oracle, x);
             gpi.push(raw(row.gpi));
             // The table keeps the own-z return normalized only; its raw return is recovered.
             if let Some(z) = row.normalized_own_z {
@@ -176,14 +176,7 @@ pub fn build(inputs: &Inputs, command: &str) -> anyhow::Result<Report> {
     let mut oracle = Vec::new();
     for row in &first.file.rows {
         let r = reference_for(refs, rp, first, "--table", row)?;
-        let raw = |x| Raw {
-            seed: row.seed,
-            target: row.target,
-            raw: x,
-            random: row.random,
-            dqn: row.dqn,
-            oracle: r.oracle,
-        };
+        let raw = |x| Raw::of(row, r.oracle, x);
         dqn.push(raw(row.dqn));
         greedy.push(raw(r.greedy));
         oracle.push(raw(r.oracle));
