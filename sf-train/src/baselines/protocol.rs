@@ -2,22 +2,19 @@
 //!
 //! `reacher results` evaluates on the starts of evaluation seed `1000 + seed`
 //! ([`crate::deep::eval::eval_seed`]) and acts ε-randomly from the per-episode stream of
-//! [`crate::deep::eval::episode`]. A planner here is run through that very function, with a
-//! chooser that plans from the raw state `env.state()`: its ε-random steps are then the very
-//! steps (and actions) every method in the tables takes, and its random reference (ε = 1) is
-//! the tables' `random` entry. The network `episode` needs for ψ is a 1-unit placeholder whose
-//! output the chooser never reads.
+//! [`crate::deep::eval::episode`]. A planner here is run through the same loop
+//! ([`crate::deep::eval::episode_by`]), with a chooser that plans from the raw state
+//! `env.state()`: its ε-random steps are then the very steps (and actions) every method in the
+//! tables takes, and its random reference (ε = 1) is the tables' `random` entry.
 
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::deep::config::{ActionSpace, Head, Layout};
-use crate::deep::eval::{episode, eval_seed};
+use crate::deep::config::ActionSpace;
+use crate::deep::eval::{episode_by, eval_seed};
 use crate::deep::method::Action;
-use crate::deep::net::NetShape;
-use crate::deep::policy::SfPolicy;
-use crate::reacher::config::{ReacherConfig, ACTIONS, FEATURES, OBS_DIM};
+use crate::reacher::config::ReacherConfig;
 use crate::reacher::env::Reacher;
 
 /// A policy over the 9 discrete actions that plans from the environment's raw state.
@@ -44,23 +41,6 @@ pub struct Scored {
     pub seconds: f64,
 }
 
-/// The placeholder network [`episode`] computes ψ with (discrete, so its ε-random actions are
-/// indices drawn as the tables' are).
-fn placeholder() -> anyhow::Result<SfPolicy> {
-    let shape = NetShape {
-        inputs: OBS_DIM,
-        hidden: vec![1],
-        policies: 1,
-        actions: ACTIONS,
-        features: FEATURES,
-        layout: Layout::Shared,
-        head: Head::Plain,
-        task_inputs: 0,
-        action_space: ActionSpace::Discrete,
-    };
-    SfPolicy::untrained(&shape, 0)
-}
-
 /// Episodes `0..episodes` of evaluation seed `eval` on task `w`, acting by `planner` with
 /// probability 1 − ε; `each(k, return)` after each episode.
 pub fn score(
@@ -72,7 +52,6 @@ pub fn score(
     epsilon: f64,
     each: &mut dyn FnMut(usize, f64),
 ) -> anyhow::Result<Scored> {
-    let policy = placeholder()?;
     let mut env = Reacher::new(cfg.clone()).map_err(anyhow::Error::msg)?;
     let started = Instant::now();
     let steps_before = planner.simulated_steps();
@@ -80,22 +59,12 @@ pub fn score(
     for k in 0..episodes {
         let seed = eval_seed(eval, k);
         planner.begin(seed);
-        // `episode`'s chooser cannot fail, so a planner's error is kept and raised after it.
-        let mut failure = None;
-        let mut choose = |_: &[f32], env: &Reacher| {
+        let mut choose = |_: &_, env: &Reacher| {
             decisions += 1;
-            match planner.choose(env) {
-                Ok(a) => Action::Index(a),
-                Err(e) => {
-                    failure.get_or_insert(e);
-                    Action::Index(0)
-                }
-            }
+            Ok(Action::Index(planner.choose(env)?))
         };
-        let e = episode(&policy, &mut env, w, None, seed, epsilon, &mut choose)?;
-        if let Some(err) = failure {
-            return Err(err.context(format!("episode {k} of evaluation seed {eval}")));
-        }
+        let e = episode_by(&mut env, w, None, seed, epsilon, ActionSpace::Discrete, &mut choose)
+            .map_err(|e| e.context(format!("episode {k} of evaluation seed {eval}")))?;
         total += e.ret;
         each(k, e.ret);
     }
@@ -130,6 +99,7 @@ mod tests {
 
     use super::*;
     use crate::deep::method::one_hot;
+    use crate::reacher::config::ACTIONS;
 
     /// The table row of `results/plain-5seeds/reacher-transfer.json` for (seed, target).
     fn table_random(seed: u64, target: usize) -> f64 {

@@ -11,7 +11,7 @@ use super::method::Action;
 use super::policy::{gpi_action, SfPolicy};
 use crate::env::Env;
 use crate::reacher::config::{ReacherConfig, ACTIONS, FEATURES, TARGETS};
-use crate::reacher::env::Reacher;
+use crate::reacher::env::{Observation, Reacher};
 
 /// Seed of evaluation episode `k`: disjoint from training episodes.
 pub fn eval_seed(seed: u64, k: usize) -> u64 {
@@ -51,17 +51,31 @@ pub fn episode(
     epsilon: f64,
     choose: &mut dyn FnMut(&[f32], &Reacher) -> Action,
 ) -> anyhow::Result<Episode> {
+    let space = policy.shape.action_space;
+    episode_by(env, w, target, seed, epsilon, space, &mut |obs, env| Ok(choose(&policy.psi(obs), env)))
+}
+
+/// [`episode`] for any chooser of an action from the observation and the environment (a
+/// planner reads the raw state), which may fail: the same starts, the same ε stream and the
+/// same uniform actions in `space`, so a chooser scored here takes the very ε-random steps that
+/// every policy scored by [`episode`] takes. A chooser's error ends the episode with it.
+pub fn episode_by(
+    env: &mut Reacher,
+    w: &[f64],
+    target: Option<[f64; 2]>,
+    seed: u64,
+    epsilon: f64,
+    space: ActionSpace,
+    choose: &mut dyn FnMut(&Observation, &Reacher) -> anyhow::Result<Action>,
+) -> anyhow::Result<Episode> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xACE);
     let mut obs = env.reset(seed);
     let mut phi = [0.0; FEATURES];
     let mut ret = 0.0;
     let mut distances = Vec::new();
     loop {
-        let a = if rng.random::<f64>() < epsilon {
-            random_action(policy.shape.action_space, &mut rng)
-        } else {
-            choose(&policy.psi(&obs), env)
-        };
+        let a =
+            if rng.random::<f64>() < epsilon { random_action(space, &mut rng) } else { choose(&obs, env)? };
         let (next, done) = match a {
             Action::Index(i) => env.step(i, &mut phi),
             Action::Box(a) => env.step_continuous(a, &mut phi)?,
