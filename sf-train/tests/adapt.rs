@@ -182,3 +182,22 @@ fn usfa_is_fine_tuned_at_z_equals_w_from_its_zero_shot_gpi() {
     assert_eq!(m.config.usfa.map(|u| u.behaviour), Some(Behaviour::Train));
     assert_eq!(m.history.iter().filter(|h| h.task == 4).count(), 3);
 }
+
+/// With one trunk per policy (and dueling heads), the new policy copies a source's trunk too.
+#[test]
+fn a_per_policy_dueling_run_adapts_from_its_zero_shot_gpi() {
+    use sf_train::deep::config::{Head, Layout};
+    let dir = run_dir("pp-src");
+    let cfg = TrainConfig { layout: Layout::PerPolicy, head: Head::Dueling, ..tiny() };
+    let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+    t.train(None, |_| {}).unwrap();
+    let out = run_dir("pp-out");
+    let mut a = Trainer::adapt(&dir, &settings(200), &out, "test".into()).unwrap();
+    let (policy, meta) = load_policy(&dir).unwrap();
+    let report =
+        evaluate(&policy, &meta.tasks, &meta.config.reacher, &[one_hot(8)], 3, 3, meta.config.epsilon_test)
+            .unwrap();
+    assert_eq!(a.history[0].eval_return, report.tasks[0].gpi_return);
+    let ckpt = a.train(None, |_| {}).unwrap();
+    assert_eq!(read_meta(&ckpt).unwrap().shape.policies, 5);
+}

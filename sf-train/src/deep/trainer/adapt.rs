@@ -108,8 +108,9 @@ impl Trainer {
         if meta.kind == "sfdqn" {
             let policy = SfPolicy::from_vars(&vars_of(&online, &meta.shape)?, &meta.shape)?;
             let j = most_chosen_source(&policy, &meta.tasks, &t.replay, &settings.w);
+            let per_policy = meta.shape.layout == crate::deep::config::Layout::PerPolicy;
             for map in [&mut online, &mut target] {
-                copy_head(map, j, old)?;
+                copy_head(map, j, old, per_policy)?;
             }
         }
         t.method.learner_mut().set_weights(&online, &target)?;
@@ -160,13 +161,20 @@ fn most_chosen_source(policy: &SfPolicy, tasks: &[Vec<f64>], replay: &Replay, w:
     (0..p).fold(0, |b, j| if wins[j] > wins[b] { j } else { b })
 }
 
-/// Adds head `to` (and its dueling value head, if any) to `map` as a copy of head `from`.
-fn copy_head(map: &mut HashMap<String, Tensor>, from: usize, to: usize) -> anyhow::Result<()> {
-    let names: Vec<String> = map
-        .keys()
-        .filter(|k| k.starts_with(&format!("head{from}.")) || k.starts_with(&format!("value{from}.")))
-        .cloned()
-        .collect();
+/// Adds policy `to` to `map` as a copy of policy `from`: its head, its dueling value head if
+/// any, and with one trunk per policy its trunk.
+fn copy_head(
+    map: &mut HashMap<String, Tensor>,
+    from: usize,
+    to: usize,
+    per_policy: bool,
+) -> anyhow::Result<()> {
+    let mut prefixes = vec![format!("head{from}."), format!("value{from}.")];
+    if per_policy {
+        prefixes.push(format!("trunk{from}."));
+    }
+    let names: Vec<String> =
+        map.keys().filter(|k| prefixes.iter().any(|p| k.starts_with(p.as_str()))).cloned().collect();
     anyhow::ensure!(!names.is_empty(), "the checkpoint has no head{from}");
     for name in names {
         let (kind, rest) = name.split_once('.').unwrap_or((&name, ""));
