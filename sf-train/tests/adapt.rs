@@ -21,14 +21,29 @@ fn run_dir(name: &str) -> PathBuf {
 
 /// A finished tiny SF-DQN run on the four training targets.
 fn source(name: &str) -> PathBuf {
-    let dir = run_dir(name);
-    let mut t = Trainer::new(tiny(), Objective::train_targets(), &dir, "test".into()).unwrap();
-    t.train(None, |_| {}).unwrap();
-    dir
+    finished(name, tiny())
 }
 
 fn settings(steps: usize) -> AdaptSettings {
     AdaptSettings { w: one_hot(8), steps, seed: Some(3), eval_every: 200, eval_episodes: 3 }
+}
+
+/// A finished run of `cfg` on the four training targets.
+fn finished(name: &str, cfg: TrainConfig) -> PathBuf {
+    let dir = run_dir(name);
+    let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
+    t.train(None, |_| {}).unwrap();
+    dir
+}
+
+/// Zero-shot GPI of the run `src` on target 8, on [`settings`]' episodes (seed 3, 3 episodes,
+/// the run's test ε), computed by `reacher eval`'s function from its checkpoint.
+fn zero_shot_gpi(src: &std::path::Path) -> f64 {
+    let (policy, meta) = load_policy(src).unwrap();
+    let report =
+        evaluate(&policy, &meta.tasks, &meta.config.reacher, &[one_hot(8)], 3, 3, meta.config.epsilon_test)
+            .unwrap();
+    report.tasks[0].gpi_return
 }
 
 #[test]
@@ -36,15 +51,10 @@ fn the_curve_starts_at_zero_shot_gpi_and_the_new_head_copies_a_source() {
     let src = source("src");
     let out = run_dir("out");
     let t = Trainer::adapt(&src, &settings(600), &out, "test".into()).unwrap();
-    // Zero-shot GPI of the source run on the same episodes (seed 3, 3 episodes, its test ε),
-    // computed by `reacher eval`'s function from the source checkpoint.
-    let (policy, meta) = load_policy(&src).unwrap();
-    let report =
-        evaluate(&policy, &meta.tasks, &meta.config.reacher, &[one_hot(8)], 3, 3, meta.config.epsilon_test)
-            .unwrap();
     assert_eq!(t.history.len(), 1);
     assert_eq!(t.history[0].step, 4 * 600);
-    assert_eq!(t.history[0].eval_return, report.tasks[0].gpi_return);
+    assert_eq!(t.history[0].eval_return, zero_shot_gpi(&src));
+    let (policy, _) = load_policy(&src).unwrap();
     // The adapted network: heads 0..4 are the source's, head 4 a copy of one of them.
     let adapted = t.policy().unwrap();
     assert_eq!(adapted.shape.policies, 5);
@@ -159,22 +169,16 @@ fn usfa_is_fine_tuned_at_z_equals_w_from_its_zero_shot_gpi() {
     use sf_train::deep::config::Method;
     use sf_train::deep::usfa::behaviour::Behaviour;
     use sf_train::deep::usfa::UsfaConfig;
-    let dir = run_dir("usfa-src");
     let cfg = TrainConfig {
         method: Method::Usfa,
         usfa: Some(UsfaConfig { behaviour: Behaviour::Dz, ..UsfaConfig::default() }),
         steps_per_task: 300,
         ..tiny()
     };
-    let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
-    t.train(None, |_| {}).unwrap();
+    let dir = finished("usfa-src", cfg);
     let out = run_dir("usfa-out");
     let mut a = Trainer::adapt(&dir, &settings(400), &out, "test".into()).unwrap();
-    let (policy, meta) = load_policy(&dir).unwrap();
-    let report =
-        evaluate(&policy, &meta.tasks, &meta.config.reacher, &[one_hot(8)], 3, 3, meta.config.epsilon_test)
-            .unwrap();
-    assert_eq!(a.history[0].eval_return, report.tasks[0].gpi_return);
+    assert_eq!(a.history[0].eval_return, zero_shot_gpi(&dir));
     let ckpt = a.train(None, |_| {}).unwrap();
     let m = read_meta(&ckpt).unwrap();
     assert_eq!((m.kind.as_str(), m.shape.policies, m.tasks.len()), ("usfa", 1, 5));
@@ -187,17 +191,11 @@ fn usfa_is_fine_tuned_at_z_equals_w_from_its_zero_shot_gpi() {
 #[test]
 fn a_per_policy_dueling_run_adapts_from_its_zero_shot_gpi() {
     use sf_train::deep::config::{Head, Layout};
-    let dir = run_dir("pp-src");
     let cfg = TrainConfig { layout: Layout::PerPolicy, head: Head::Dueling, ..tiny() };
-    let mut t = Trainer::new(cfg, Objective::train_targets(), &dir, "test".into()).unwrap();
-    t.train(None, |_| {}).unwrap();
+    let dir = finished("pp-src", cfg);
     let out = run_dir("pp-out");
     let mut a = Trainer::adapt(&dir, &settings(200), &out, "test".into()).unwrap();
-    let (policy, meta) = load_policy(&dir).unwrap();
-    let report =
-        evaluate(&policy, &meta.tasks, &meta.config.reacher, &[one_hot(8)], 3, 3, meta.config.epsilon_test)
-            .unwrap();
-    assert_eq!(a.history[0].eval_return, report.tasks[0].gpi_return);
+    assert_eq!(a.history[0].eval_return, zero_shot_gpi(&dir));
     let ckpt = a.train(None, |_| {}).unwrap();
     assert_eq!(read_meta(&ckpt).unwrap().shape.policies, 5);
 }
